@@ -1,0 +1,37 @@
+# One command each: `make test` and `make sim` set everything up themselves.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: test lint typecheck unit sim bench evaluate clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check cinepilot sitl tests
+	$(BIN)/ruff format --check cinepilot sitl tests
+
+typecheck: $(STAMP)
+	$(BIN)/mypy cinepilot sitl
+
+unit: $(STAMP)
+	$(BIN)/pytest -q
+
+test: lint typecheck unit
+
+sim: $(STAMP)
+	$(BIN)/cinepilot sim
+
+bench: $(STAMP)
+	$(BIN)/cinepilot bench
+
+evaluate: $(STAMP)
+	$(BIN)/cinepilot evaluate
+
+clean:
+	rm -rf $(VENV) build *.egg-info .mypy_cache .pytest_cache .ruff_cache

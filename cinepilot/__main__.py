@@ -1,0 +1,5 @@
+import sys
+
+from cinepilot.cli import main
+
+sys.exit(main())

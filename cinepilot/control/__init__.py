@@ -1,0 +1,1 @@
+"""The CineMPC optimal-control problem: settings, references, the solver and plans."""

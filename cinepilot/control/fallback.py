@@ -1,0 +1,65 @@
+"""Safe plans when no fresh solution is available (SPEC section 4: solver fails or late).
+
+"Fly the rest of the previous plan, then hold": the remainder of the last good plan is
+replayed from the current time, and once it runs out the vehicle brakes to a stop within
+its acceleration limit while the gimbal and the lens hold still.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cinepilot.control.plan import Plan
+from cinepilot.core import model
+from cinepilot.core.geometry import FloatArray
+
+
+def braking_input(x: FloatArray, dt_s: float, max_acceleration_m_s2: float) -> FloatArray:
+    """Input that brings the velocity towards zero as fast as the limit allows; no rotation,
+    no lens motion."""
+    u = np.zeros(model.NU)
+    v = x[model.V]
+    u[model.ACC] = np.clip(-v / dt_s, -max_acceleration_m_s2, max_acceleration_m_s2)
+    return u
+
+
+def hold_plan(
+    x: FloatArray, stamp_s: float, dt_s: float, horizon: int, max_acceleration_m_s2: float
+) -> Plan:
+    """Brake to a stop and hold; gimbal and lens keep their current state."""
+    return _rollout(x, stamp_s, dt_s, horizon, max_acceleration_m_s2, None, kind="hold")
+
+
+def continue_plan(previous: Plan, now_s: float, horizon: int, max_acceleration_m_s2: float) -> Plan:
+    """The rest of ``previous`` from ``now_s`` on, then braking: always ``horizon`` steps."""
+    x_now, _ = previous.sample(now_s)
+    if now_s >= previous.end_s:
+        return hold_plan(x_now, now_s, previous.dt_s, horizon, max_acceleration_m_s2)
+    return _rollout(
+        x_now, now_s, previous.dt_s, horizon, max_acceleration_m_s2, previous, kind="previous"
+    )
+
+
+def _rollout(
+    x0: FloatArray,
+    stamp_s: float,
+    dt_s: float,
+    horizon: int,
+    max_acceleration_m_s2: float,
+    previous: Plan | None,
+    kind: str,
+) -> Plan:
+    states = np.zeros((horizon + 1, model.NX))
+    inputs = np.zeros((horizon, model.NU))
+    x = model.renormalise(x0)
+    states[0] = x
+    for j in range(horizon):
+        t = stamp_s + j * dt_s
+        if previous is not None and t < previous.end_s:
+            u = previous.inputs[previous.step_index(t)].copy()
+        else:
+            u = braking_input(x, dt_s, max_acceleration_m_s2)
+        inputs[j] = u
+        x = model.step(x, u, dt_s)
+        states[j + 1] = x
+    return Plan(stamp_s=stamp_s, dt_s=dt_s, states=states, inputs=inputs, kind=kind)

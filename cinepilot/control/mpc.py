@@ -1,0 +1,571 @@
+"""The CineMPC optimal-control problem (paper section IV), built once and solved often.
+
+What the problem is (costs, constraints) is written here once as a CasADi NLP over the
+stage-ordered variables x_0, u_0, x_1, u_1, ..., x_N. Which solver runs it is a setting:
+fatrop (default; the structure is declared stage by stage) or Ipopt (the paper's solver),
+both through ``casadi.nlpsol`` on the very same NLP, so they solve identical problems.
+
+Everything that changes between ticks is a parameter or a bound: the initial state, home,
+the target predictions, desired values and weights (parameters); lens, speed, altitude,
+distance and geofence limits and the baseline's pinned lens (bounds). Nothing is rebuilt
+at run time.
+
+``solve`` never raises and never returns non-finite numbers: it returns a :class:`Plan`
+or a :class:`SolveFailure` whose ``fallback`` is the rest of the previous plan, then a
+hold (:mod:`cinepilot.control.fallback`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cinepilot.control.fallback import continue_plan, hold_plan
+from cinepilot.control.plan import CostBreakdown, FailureReason, Plan, SolveFailure, SolveStats
+from cinepilot.control.references import HorizonReference
+from cinepilot.control.settings import MpcSettings, SolverName
+from cinepilot.core import costs, model
+from cinepilot.core.camera import CameraModel
+from cinepilot.core.geometry import FloatArray, camera_pitch_sine, camera_roll_sine
+
+_FOCUS_PARAMS = 5  # near*, 1/far*, far scale, w_near, w_far
+_TARGET_PARAMS = 15  # position (3), d*, w_d, desired rotation (9, row-major), w_R
+_POINT_PARAMS = 6  # position (3), desired pixel (2), weight
+_PATH_FIXED = 4  # speed, geofence, pitch, roll
+
+
+@dataclass(frozen=True)
+class PinnedLens:
+    """The baseline's preset lens (paper section V): intrinsics are not optimised."""
+
+    focal_length_mm: float = 35.0
+    focus_distance_m: float = 5.0
+    f_number: float = 4.0
+
+
+class _Layout:
+    """Offsets of the parameter vector: globals, then one block per stage k = 1..N."""
+
+    def __init__(self, settings: MpcSettings) -> None:
+        self.n = settings.horizon
+        self.max_targets = settings.max_targets
+        self.max_points = settings.max_targets * settings.max_points_per_target
+        self.stage_size = (
+            _FOCUS_PARAMS + self.max_targets * _TARGET_PARAMS + self.max_points * _POINT_PARAMS
+        )
+        self.globals_size = model.NX + 3
+        self.size = self.globals_size + self.n * self.stage_size
+
+    def stage(self, k: int) -> int:
+        """Offset of stage k's block (k = 1..N)."""
+        return self.globals_size + (k - 1) * self.stage_size
+
+    def target(self, k: int, i: int) -> int:
+        return self.stage(k) + _FOCUS_PARAMS + i * _TARGET_PARAMS
+
+    def point(self, k: int, j: int) -> int:
+        return self.stage(k) + _FOCUS_PARAMS + self.max_targets * _TARGET_PARAMS + j * _POINT_PARAMS
+
+
+class CineMpc:
+    """CineMPC over drone, gimbal and lens. Build once; call :meth:`solve` every tick."""
+
+    def __init__(
+        self,
+        settings: MpcSettings,
+        camera: CameraModel,
+        solver: SolverName | None = None,
+        pinned_lens: PinnedLens | None = None,
+    ) -> None:
+        self.settings = settings
+        self.camera = camera
+        self.solver_name: SolverName = solver or settings.solver
+        self.pinned_lens = pinned_lens
+        self._layout = _Layout(settings)
+        self._n_path = settings.max_targets + _PATH_FIXED
+        self._build()
+
+    # ----------------------------------------------------------------------------- build
+    def _build(self) -> None:
+        s = self.settings
+        n = s.horizon
+        lay = self._layout
+        g_step = model.symbolic_step(s.dt_s)
+
+        xs = [ca.SX.sym(f"x{k}", model.NX) for k in range(n + 1)]
+        us = [ca.SX.sym(f"u{k}", model.NU) for k in range(n)]
+        p = ca.SX.sym("p", lay.size)
+        x_init = p[0 : model.NX]
+        home = p[model.NX : model.NX + 3]
+
+        dof_terms: list[Any] = []
+        image_terms: list[Any] = []
+        pose_terms: list[Any] = []
+        reg_terms: list[Any] = []
+        g: list[Any] = []
+        ng: list[int] = []
+
+        for k in range(n + 1):
+            rows = 0
+            if k < n:
+                g.append(xs[k + 1] - g_step(xs[k], us[k]))
+                rows += model.NX
+                reg_terms.append(self._regularisation(us[k]))
+            if k == 0:
+                g.append(xs[0] - x_init)
+                rows += model.NX
+            else:
+                path = self._path_constraints(xs[k], p, k, home)
+                g.append(path)
+                rows += path.shape[0]
+                dof, image, pose = self._stage_costs(xs[k], p, k)
+                dof_terms.append(dof)
+                image_terms.append(image)
+                pose_terms.append(pose)
+            ng.append(rows)
+
+        w = []
+        for k in range(n):
+            w += [xs[k], us[k]]
+        w.append(xs[n])
+        w_all = ca.vertcat(*w)
+        j_dof = ca.sum1(ca.vertcat(*dof_terms))
+        j_image = ca.sum1(ca.vertcat(*image_terms))
+        j_pose = ca.sum1(ca.vertcat(*pose_terms))
+        j_reg = ca.sum1(ca.vertcat(*reg_terms))
+        objective = j_dof + j_image + j_pose + j_reg
+        g_all = ca.vertcat(*g)
+
+        self._nw = int(w_all.shape[0])
+        self._ng = int(g_all.shape[0])
+        self._equality = np.zeros(self._ng, dtype=bool)
+        self._terms = ca.Function("terms", [w_all, p], [j_dof, j_image, j_pose, j_reg])
+
+        nlp = {"x": w_all, "p": p, "f": objective, "g": g_all}
+        if self.solver_name == "fatrop":
+            opts: dict[str, Any] = {
+                "expand": True,
+                "structure_detection": "manual",
+                "N": n,
+                "nx": [model.NX] * (n + 1),
+                "nu": [model.NU] * n + [0],
+                "ng": [rows - (model.NX if k < n else 0) for k, rows in enumerate(ng)],
+                "fatrop": {
+                    "print_level": 0,
+                    "max_iter": s.max_iterations,
+                    "tol": s.tolerance,
+                    "mu_init": s.barrier_init,
+                },
+                "print_time": False,
+                "error_on_fail": False,
+            }
+        else:
+            opts = {
+                "expand": True,
+                "ipopt": {
+                    "print_level": 0,
+                    "sb": "yes",
+                    "max_iter": s.max_iterations,
+                    "tol": s.tolerance,
+                    "max_wall_time": max(s.time_budget_s, 1e-3),
+                    "mu_init": s.barrier_init,
+                },
+                "print_time": False,
+                "error_on_fail": False,
+            }
+        if s.jit:
+            opts.update(
+                {
+                    "jit": True,
+                    "compiler": "shell",
+                    "jit_options": {"flags": ["-O2"], "verbose": False},
+                }
+            )
+        self._solver = ca.nlpsol("cinempc", self.solver_name, nlp, opts)
+        cold_opts = dict(opts)
+        inner = "fatrop" if self.solver_name == "fatrop" else "ipopt"
+        cold_opts[inner] = {**opts[inner], "max_iter": s.max_iterations_cold}
+        self._cold_solver = ca.nlpsol("cinempc_cold", self.solver_name, nlp, cold_opts)
+        # The solver's last finite iterate (converged or not) and its time: the next solve
+        # starts from it when the caller has no better plan (e.g. after a failure).
+        self._last_iterate: Plan | None = None
+        self._build_bounds_template()
+
+    def _regularisation(self, u: Any) -> Any:
+        r = self.settings.regularisation
+        return (
+            r.acceleration * ca.sumsqr(u[model.ACC])
+            + r.gimbal_rate * ca.sumsqr(u[model.OMEGA])
+            + r.focal_rate * u[6] ** 2
+            + r.focus_rate * u[7] ** 2
+            + r.f_number_rate * u[8] ** 2
+        )
+
+    def _stage_costs(self, x: Any, p: Any, k: int) -> tuple[Any, Any, Any]:
+        s = self.settings
+        lay = self._layout
+        rot = model.rotation_of(x)
+        pos = x[model.P]
+        f_mm, focus_m, f_number = x[model.FOCAL], x[model.FOCUS], x[model.APERTURE]
+        o = lay.stage(k)
+        dof = costs.dof_cost(
+            f_mm,
+            f_number,
+            focus_m,
+            self.camera.coc_mm,
+            p[o],
+            p[o + 1],
+            p[o + 2],
+            p[o + 3],
+            p[o + 4],
+        )
+        pose: Any = s.regularisation.camera_roll * camera_roll_sine(rot) ** 2
+        for i in range(lay.max_targets):
+            t = lay.target(k, i)
+            target_pos = p[t : t + 3]
+            pose += costs.distance_cost(pos, target_pos, p[t + 3], p[t + 4])
+            desired = ca.reshape(p[t + 5 : t + 14], 3, 3).T  # row-major in the vector
+            pose += costs.rotation_cost(rot, desired, p[t + 14], s.rotation_norm_smoothing)
+        image: Any = 0
+        for j in range(lay.max_points):
+            q = lay.point(k, j)
+            image += costs.image_cost(
+                self.camera,
+                rot,
+                pos,
+                f_mm,
+                p[q : q + 3],
+                p[q + 3 : q + 5],
+                p[q + 5],
+            )
+        return dof, image, pose
+
+    def _path_constraints(self, x: Any, p: Any, k: int, home: Any) -> Any:
+        lay = self._layout
+        pos = x[model.P]
+        rot = model.rotation_of(x)
+        rows = []
+        for i in range(lay.max_targets):
+            t = lay.target(k, i)
+            rows.append(ca.sumsqr(pos - p[t : t + 3]))
+        rows.append(ca.sumsqr(x[model.V]))
+        rows.append(ca.sumsqr(pos[0:2] - home[0:2]))
+        rows.append(camera_pitch_sine(rot))
+        rows.append(camera_roll_sine(rot))
+        return ca.vertcat(*rows)
+
+    def _build_bounds_template(self) -> None:
+        s = self.settings
+        n = s.horizon
+        inf = math.inf
+        lim, lens = s.safety, s.lens
+        u_lo = np.array(
+            [-lim.max_acceleration_m_s2] * 3
+            + [-lim.max_gimbal_rate_rad_s] * 3
+            + [-lens.focal_rate_mm_s, -lens.focus_rate_m_s, -lens.f_number_rate_1_s]
+        )
+        if self.pinned_lens is not None:
+            u_lo[model.LENS_RATES] = 0.0
+        x_lo = np.full(model.NX, -inf)
+        x_hi = np.full(model.NX, inf)
+        x_lo[model.V] = -lim.max_speed_m_s
+        x_hi[model.V] = lim.max_speed_m_s
+        # No bounds on the rotation entries: the dynamics keep R on SO(3), and entries at
+        # exactly +-1 against a bound would pin the interior-point barrier.
+        if self.pinned_lens is None:
+            x_lo[model.LENS] = [
+                lens.focal_length_mm.low,
+                lens.focus_distance_m.low,
+                lens.f_number.low,
+            ]
+            x_hi[model.LENS] = [
+                lens.focal_length_mm.high,
+                lens.focus_distance_m.high,
+                lens.f_number.high,
+            ]
+        lbw, ubw = [], []
+        for k in range(n + 1):
+            if k == 0:
+                lbw.append(np.full(model.NX, -inf))
+                ubw.append(np.full(model.NX, inf))
+            else:
+                lbw.append(x_lo.copy())
+                ubw.append(x_hi.copy())
+            if k < n:
+                lbw.append(u_lo.copy())
+                ubw.append(-u_lo.copy())
+        self._lbw = np.concatenate(lbw)
+        self._ubw = np.concatenate(ubw)
+        # Index of the down position of every x_k, k >= 1, for the altitude bounds per call.
+        stride = model.NX + model.NU
+        self._down_index = np.array([k * stride + 2 for k in range(1, n + 1)])
+
+        lbg, ubg = [], []
+        path_lo = np.concatenate(
+            [
+                np.full(s.max_targets, lim.min_target_distance_m**2),
+                [
+                    -inf,
+                    -inf,
+                    math.sin(lim.gimbal_pitch_rad.low),
+                    -math.sin(lim.max_camera_roll_rad),
+                ],
+            ]
+        )
+        path_hi = np.concatenate(
+            [
+                np.full(s.max_targets, inf),
+                [
+                    lim.max_speed_m_s**2,
+                    lim.geofence_radius_m**2,
+                    math.sin(lim.gimbal_pitch_rad.high),
+                    math.sin(lim.max_camera_roll_rad),
+                ],
+            ]
+        )
+        self._target_rows: list[int] = []
+        row = 0
+        for k in range(n + 1):
+            if k < n:
+                lbg.append(np.zeros(model.NX))
+                ubg.append(np.zeros(model.NX))
+                row += model.NX
+            if k == 0:
+                lbg.append(np.zeros(model.NX))
+                ubg.append(np.zeros(model.NX))
+                row += model.NX
+            else:
+                lbg.append(path_lo.copy())
+                ubg.append(path_hi.copy())
+                self._target_rows.append(row)
+                row += self._n_path
+        self._lbg = np.concatenate(lbg)
+        self._ubg = np.concatenate(ubg)
+
+    # ----------------------------------------------------------------------------- solve
+    @property
+    def horizon(self) -> int:
+        return self.settings.horizon
+
+    def initial_guess(self, x0: FloatArray, warm_start: Plan | None, now_s: float) -> FloatArray:
+        """Stage-ordered guess: the previous plan shifted to ``now_s``, else a rollout of
+        zero input from the current state (never zeros: the aperture would be 0)."""
+        n = self.horizon
+        s = self.settings
+        if warm_start is not None and warm_start.dt_s == s.dt_s and now_s < warm_start.end_s:
+            guess_plan = continue_plan(warm_start, now_s, n, s.safety.max_acceleration_m_s2)
+            states = guess_plan.states.copy()
+            inputs = guess_plan.inputs.copy()
+            # Re-anchor on the measured state: keep the shifted inputs, roll them out.
+            states[0] = x0
+            for k in range(n):
+                states[k + 1] = model.step(states[k], inputs[k], s.dt_s)
+        else:
+            states = np.zeros((n + 1, model.NX))
+            inputs = np.zeros((n, model.NU))
+            states[0] = x0
+            for k in range(n):
+                states[k + 1] = model.step(states[k], inputs[k], s.dt_s)
+        w = []
+        for k in range(n):
+            w += [states[k], inputs[k]]
+        w.append(states[n])
+        return np.concatenate(w)
+
+    def parameters(
+        self, x0: FloatArray, reference: HorizonReference, home_ned_m: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """(parameter vector, mask of target slots in use per stage (N x max_targets))."""
+        lay = self._layout
+        if len(reference.steps) != self.horizon:
+            raise ValueError(
+                f"reference has {len(reference.steps)} steps, the horizon is {self.horizon}"
+            )
+        p = np.zeros(lay.size)
+        p[0 : model.NX] = x0
+        p[model.NX : model.NX + 3] = home_ned_m
+        used = np.zeros((self.horizon, lay.max_targets), dtype=bool)
+        per_target = self.settings.max_points_per_target
+        for k, step in enumerate(reference.steps, start=1):
+            o = lay.stage(k)
+            fr = step.focus
+            if math.isinf(fr.far_m):
+                inv_far, scale = 0.0, (2.0 * max(fr.near_m, 1.0)) ** 2
+            else:
+                inv_far, scale = 1.0 / fr.far_m, fr.far_m**2
+            p[o : o + 5] = [fr.near_m, inv_far, scale, fr.near_weight, fr.far_weight]
+            if len(step.targets) > lay.max_targets:
+                raise ValueError(
+                    f"{len(step.targets)} targets, the problem was built for {lay.max_targets}"
+                )
+            slot_of: dict[str, int] = {}
+            for i, tr in enumerate(step.targets):
+                t = lay.target(k, i)
+                slot_of[tr.target_id] = i
+                p[t : t + 3] = tr.position_ned_m
+                p[t + 3] = tr.desired_distance_m
+                p[t + 4] = tr.distance_weight
+                p[t + 5 : t + 14] = np.asarray(tr.desired_camera_rotation, dtype=float).reshape(9)
+                p[t + 14] = tr.rotation_weight
+                used[k - 1, i] = True
+            counts: dict[str, int] = {}
+            for j, pr in enumerate(step.points):
+                if j >= lay.max_points or counts.get(pr.target_id, 0) >= per_target:
+                    raise ValueError(
+                        f"too many image points: the problem was built for {per_target} per "
+                        f"target and {lay.max_points} in all"
+                    )
+                counts[pr.target_id] = counts.get(pr.target_id, 0) + 1
+                q = lay.point(k, j)
+                p[q : q + 3] = pr.position_ned_m
+                p[q + 3 : q + 5] = pr.desired_px
+                p[q + 5] = pr.weight
+            # Unused target slots sit far away with zero weight and no distance constraint.
+            for i in range(len(step.targets), lay.max_targets):
+                t = lay.target(k, i)
+                p[t : t + 3] = x0[model.P] + np.array([1000.0, 0.0, 0.0])
+                p[t + 5 : t + 14] = np.eye(3).reshape(9)
+        return p, used
+
+    def solve(
+        self,
+        state: FloatArray,
+        reference: HorizonReference,
+        now_s: float,
+        warm_start: Plan | None = None,
+        home_ned_m: FloatArray | None = None,
+        time_budget_s: float | None = None,
+    ) -> Plan | SolveFailure:
+        """Plan from ``state`` (the snapshot at ``now_s``) towards ``reference``.
+
+        Never raises. On any failure the result carries a fallback plan: the rest of
+        ``warm_start`` (the previous plan) from ``now_s``, then a hold.
+        """
+        s = self.settings
+        budget = s.time_budget_s if time_budget_s is None else time_budget_s
+        x0 = np.array(state, dtype=float).reshape(-1)
+        home = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, dtype=float)
+
+        def fail(
+            reason: FailureReason, message: str, stats: SolveStats | None = None
+        ) -> SolveFailure:
+            return SolveFailure(reason, message, self.fallback(x0, now_s, warm_start), stats)
+
+        if x0.shape != (model.NX,) or not np.all(np.isfinite(x0)) or not np.all(np.isfinite(home)):
+            return SolveFailure(
+                FailureReason.INVALID_INPUT,
+                "state or home is not a finite vector",
+                self._fallback_without_state(now_s, warm_start),
+            )
+        x0 = model.renormalise(x0)
+        if self.pinned_lens is not None:
+            pl = self.pinned_lens
+            x0[model.LENS] = [pl.focal_length_mm, pl.focus_distance_m, pl.f_number]
+        if not (budget > 0.0):
+            return fail(FailureReason.NO_TIME, f"time budget {budget} s leaves no time to solve")
+        try:
+            p, used = self.parameters(x0, reference, home)
+        except (ValueError, TypeError) as exc:
+            return fail(FailureReason.INVALID_INPUT, f"reference rejected: {exc}")
+        if not np.all(np.isfinite(p)):
+            return fail(FailureReason.INVALID_INPUT, "reference holds non-finite numbers")
+
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        alt = s.safety.altitude_m
+        lbw[self._down_index] = home[2] - alt.high
+        ubw[self._down_index] = home[2] - alt.low
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        for k, row in enumerate(self._target_rows):
+            free = ~used[k]
+            lbg[row : row + s.max_targets][free] = -math.inf
+        guess = warm_start
+        if (guess is None or guess.kind == "hold") and self._last_iterate is not None:
+            guess = self._last_iterate
+        if guess is not None and not (guess.stamp_s <= now_s < guess.end_s):
+            guess = None
+        w0 = self.initial_guess(x0, guess, now_s)
+        w0 = np.clip(w0, lbw, ubw)
+        solver = self._solver if guess is not None else self._cold_solver
+
+        t0 = time.perf_counter()
+        try:
+            sol = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+        except RuntimeError as exc:
+            return fail(FailureReason.SOLVER_ERROR, f"{self.solver_name} raised: {exc}")
+        elapsed = time.perf_counter() - t0
+        st = solver.stats()
+        stats = SolveStats(
+            solver=self.solver_name,
+            success=bool(st.get("success", False)),
+            iterations=int(st.get("iter_count", -1)),
+            solve_time_s=elapsed,
+            status=str(st.get("return_status", "")),
+        )
+        w = np.asarray(sol["x"], dtype=float).reshape(-1)
+        if not np.all(np.isfinite(w)):
+            self._last_iterate = None
+            return fail(FailureReason.NON_FINITE, "solver returned non-finite numbers", stats)
+        states, inputs = self._unpack(w)
+        self._last_iterate = Plan(stamp_s=now_s, dt_s=s.dt_s, states=states, inputs=inputs)
+        if not stats.success:
+            return fail(FailureReason.NOT_CONVERGED, f"{self.solver_name}: {stats.status}", stats)
+        if elapsed > budget:
+            return fail(
+                FailureReason.TIMEOUT,
+                f"solve took {elapsed * 1e3:.1f} ms, budget {budget * 1e3:.1f} ms",
+                stats,
+            )
+        terms = [float(v) for v in self._terms(w, p)]
+        if not all(math.isfinite(v) for v in terms):
+            return fail(FailureReason.NON_FINITE, "cost terms are not finite", stats)
+        return Plan(
+            stamp_s=now_s,
+            dt_s=s.dt_s,
+            states=states,
+            inputs=inputs,
+            costs=CostBreakdown(*terms),
+            stats=stats,
+            kind="mpc",
+        )
+
+    def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+        n = self.horizon
+        stride = model.NX + model.NU
+        states = np.zeros((n + 1, model.NX))
+        inputs = np.zeros((n, model.NU))
+        for k in range(n + 1):
+            states[k] = w[k * stride : k * stride + model.NX]
+            if k < n:
+                inputs[k] = w[k * stride + model.NX : (k + 1) * stride]
+        return states, inputs
+
+    def fallback(self, x0: FloatArray, now_s: float, previous: Plan | None) -> Plan:
+        """The rest of the previous plan from ``now_s``, then a hold (braking)."""
+        a_max = self.settings.safety.max_acceleration_m_s2
+        if previous is not None and now_s < previous.end_s:
+            return continue_plan(previous, now_s, self.horizon, a_max)
+        return hold_plan(x0, now_s, self.settings.dt_s, self.horizon, a_max)
+
+    def _fallback_without_state(self, now_s: float, previous: Plan | None) -> Plan:
+        a_max = self.settings.safety.max_acceleration_m_s2
+        if previous is not None:
+            if now_s < previous.end_s:
+                return continue_plan(previous, now_s, self.horizon, a_max)
+            return hold_plan(previous.states[-1], now_s, self.settings.dt_s, self.horizon, a_max)
+        # No state and no plan: a zero plan is the only finite answer. Callers that get
+        # here have no vehicle state at all and must not be commanding (the daemon's
+        # state machine is passive without fresh state).
+        zeros = np.zeros((self.horizon + 1, model.NX))
+        zeros[:, model.ROT] = np.eye(3).reshape(9)
+        return Plan(
+            stamp_s=now_s,
+            dt_s=self.settings.dt_s,
+            states=zeros,
+            inputs=np.zeros((self.horizon, model.NU)),
+            kind="hold",
+        )

@@ -1,0 +1,113 @@
+"""Typed settings of the controller. The config loader builds these; nothing else does.
+
+All values carry their units in their names. Defaults are the paper's experiment
+(dt = 0.3 s, N = 5) with lens and safety limits of a typical cine drone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+SolverName = Literal["fatrop", "ipopt"]
+
+
+class SettingsError(ValueError):
+    """Controller settings that cannot describe a solvable problem."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """A closed interval [low, high] in the unit of the field that holds it."""
+
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.low) and math.isfinite(self.high)):
+            raise SettingsError(f"bounds must be finite, got [{self.low}, {self.high}]")
+        if self.low > self.high:
+            raise SettingsError(f"bounds inverted: low {self.low} > high {self.high}")
+
+    def clamp(self, value: float) -> float:
+        return min(max(value, self.low), self.high)
+
+    def contains(self, value: float, tol: float = 0.0) -> bool:
+        return self.low - tol <= value <= self.high + tol
+
+
+@dataclass(frozen=True)
+class LensLimits:
+    """Ranges and rate limits of the lens motors."""
+
+    focal_length_mm: Bounds = field(default_factory=lambda: Bounds(20.0, 300.0))
+    focus_distance_m: Bounds = field(default_factory=lambda: Bounds(1.0, 100.0))
+    f_number: Bounds = field(default_factory=lambda: Bounds(1.4, 22.0))
+    focal_rate_mm_s: float = 20.0
+    focus_rate_m_s: float = 5.0
+    f_number_rate_1_s: float = 6.0
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits every plan and every command respects. Altitudes are above home, metres."""
+
+    max_speed_m_s: float = 5.0
+    max_acceleration_m_s2: float = 3.0
+    max_gimbal_rate_rad_s: float = 1.0
+    gimbal_pitch_rad: Bounds = field(default_factory=lambda: Bounds(-math.pi / 2 + 0.05, 0.5))
+    max_camera_roll_rad: float = 0.1
+    min_target_distance_m: float = 2.0
+    altitude_m: Bounds = field(default_factory=lambda: Bounds(1.0, 30.0))
+    geofence_radius_m: float = 60.0
+
+
+@dataclass(frozen=True)
+class RegularisationWeights:
+    """Small quadratic penalties that keep the problem well posed and the motion smooth."""
+
+    acceleration: float = 1.0
+    gimbal_rate: float = 50.0
+    focal_rate: float = 0.01
+    focus_rate: float = 0.1
+    f_number_rate: float = 0.1
+    camera_roll: float = 2000.0
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """How the problem is transcribed and solved."""
+
+    dt_s: float = 0.3
+    horizon: int = 5
+    solver: SolverName = "fatrop"
+    time_budget_s: float = 0.2
+    max_iterations: int = 150
+    #: Iteration limit of a solve with no previous solution to start from (engagement):
+    #: from a naive guess a long horizon needs a few hundred iterations once.
+    max_iterations_cold: int = 600
+    tolerance: float = 1e-4
+    #: Initial barrier parameter of the interior-point solvers. Warm-started MPC solves
+    #: start near the optimum, so a small value saves iterations.
+    barrier_init: float = 1e-1
+    #: Compile the problem's functions to C with the system compiler (cached per shape).
+    jit: bool = False
+    max_targets: int = 2
+    max_points_per_target: int = 3
+    #: Pseudo-Huber smoothing of the Frobenius rotation error (SPEC: the plain norm is not
+    #: differentiable at zero): sqrt(e^2 + eps^2) - eps.
+    rotation_norm_smoothing: float = 0.05
+    regularisation: RegularisationWeights = field(default_factory=RegularisationWeights)
+    lens: LensLimits = field(default_factory=LensLimits)
+    safety: SafetyLimits = field(default_factory=SafetyLimits)
+
+    def __post_init__(self) -> None:
+        if not (0.01 <= self.dt_s <= 2.0):
+            raise SettingsError(f"dt_s must be in [0.01, 2] s, got {self.dt_s}")
+        if not (1 <= self.horizon <= 100):
+            raise SettingsError(f"horizon must be in [1, 100] steps, got {self.horizon}")
+        if self.solver not in ("fatrop", "ipopt"):
+            raise SettingsError(f"solver must be 'fatrop' or 'ipopt', got {self.solver!r}")
+        if self.max_targets < 1 or self.max_points_per_target < 1:
+            raise SettingsError("max_targets and max_points_per_target must be >= 1")

@@ -1,0 +1,1 @@
+"""Command-line tools other than the daemon. Each exposes add_arguments() and run()."""

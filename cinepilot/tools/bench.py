@@ -1,0 +1,300 @@
+"""``cinepilot bench``: solve-time distribution of the MPC, default solver against Ipopt.
+
+A seeded closed loop shaped like the paper's sequences 3 and 5 (two people walking and
+turning; depth-of-field, composition and relative-pose terms active) is flown once per
+horizon with the default solver to record the problems (state snapshot + references).
+Every solver then solves exactly those problems in order, warm-started from its own
+previous solution, as it would in flight. Reported per run: p50/p99/max solve time
+(ms), mean iterations, success rate; and the Ipopt / default ratio of the median.
+Timings are wall-clock on a shared machine: read them as a distribution and a ratio
+measured in the same run, never as an absolute guarantee.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from cinepilot.control.references import HorizonReference
+
+HORIZONS = (5, 20)
+SOLVERS = ("fatrop", "ipopt")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--quick", action="store_true", help="60 solves per run instead of 300 (smoke test)"
+    )
+    parser.add_argument("--seed", type=int, default=7, help="seed of the closed loop")
+    parser.add_argument(
+        "--horizons", default=",".join(map(str, HORIZONS)), help="comma-separated horizons"
+    )
+
+
+@dataclass(frozen=True)
+class Problem:
+    now_s: float
+    state: np.ndarray
+    reference: HorizonReference
+
+
+def _walker(
+    t_s: float,
+    start: np.ndarray,
+    speed_m_s: float,
+    heading0: float,
+    turn_at_s: float,
+    turn_rad: float,
+    turn_rate_rad_s: float = 0.6,
+) -> tuple[np.ndarray, float]:
+    """Position (NED, m) and heading of a person walking straight, then turning smoothly."""
+    if t_s <= turn_at_s:
+        h = heading0
+        p = start + speed_m_s * t_s * np.array([math.cos(h), math.sin(h), 0.0])
+        return p, h
+    p_turn = start + speed_m_s * turn_at_s * np.array([math.cos(heading0), math.sin(heading0), 0.0])
+    dt_turn = abs(turn_rad) / turn_rate_rad_s
+    tau = t_s - turn_at_s
+    sign = math.copysign(1.0, turn_rad)
+    # Arc of radius v/omega, then straight on along the new heading.
+    r = speed_m_s / turn_rate_rad_s
+    arc = min(tau, dt_turn)
+    h = heading0 + sign * turn_rate_rad_s * arc
+    left = heading0 + sign * math.pi / 2
+    centre = p_turn + r * np.array([math.cos(left), math.sin(left), 0.0])
+    p = centre + r * np.array(
+        [math.cos(h - sign * math.pi / 2), math.sin(h - sign * math.pi / 2), 0.0]
+    )
+    p = p + speed_m_s * max(tau - dt_turn, 0.0) * np.array([math.cos(h), math.sin(h), 0.0])
+    return p, h
+
+
+def scene_at(t_s: float) -> dict[str, tuple[np.ndarray, float]]:
+    """The bench's two people: a man and a woman walking side by side, then turning."""
+    return {
+        "man": _walker(t_s, np.array([8.0, 0.0, 0.0]), 1.0, 0.0, 12.0, math.pi / 2),
+        "woman": _walker(t_s, np.array([9.0, 1.5, 0.0]), 1.0, 0.0, 14.0, math.pi / 2),
+    }
+
+
+NOSE = np.array([0.1, 0.0, -1.65])
+KNEES = np.array([0.05, 0.0, -0.5])
+
+
+def reference_for(
+    sequence: int,
+    x: np.ndarray,
+    now_s: float,
+    horizon: int,
+    dt_s: float,
+    rng: np.random.Generator,
+    noise_m: float = 0.04,
+) -> HorizonReference:
+    """Horizon references of a seq.3-like (focus on the man) or seq.5-like (cowboy) shot,
+    built from noisy target observations at ``now_s`` extrapolated at constant velocity."""
+    from cinepilot.control.references import (
+        FocusReference,
+        HorizonReference,
+        PointReference,
+        StepReference,
+        TargetReference,
+    )
+    from cinepilot.core.geometry import desired_camera_rotation, heading_rotation
+
+    now = scene_at(now_s)
+    before = scene_at(now_s - 0.3)
+    observed = {}
+    for name, (p, h) in now.items():
+        p_meas = p + rng.normal(0.0, noise_m, 3)
+        v_est = (p - before[name][0]) / 0.3
+        observed[name] = (p_meas, v_est, h + rng.normal(0.0, 0.01))
+    steps = []
+    for k in range(1, horizon + 1):
+        tau = k * dt_s
+        pos = {n: o[0] + o[1] * tau for n, o in observed.items()}
+        head = {n: o[2] for n, o in observed.items()}
+        d_man = float(np.linalg.norm(pos["man"] - x[0:3]))
+        targets = []
+        points = []
+        for n in ("man", "woman"):
+            r_t = heading_rotation(head[n])
+            w_rot = (5000.0 if n == "man" else 0.0) if sequence == 3 else 2500.0
+            targets.append(
+                TargetReference(
+                    n,
+                    pos[n],
+                    5.0,
+                    1.0 if n == "man" else 0.0,
+                    desired_camera_rotation(head[n], math.pi, -0.15),
+                    w_rot,
+                )
+            )
+            nose = pos[n] + r_t @ NOSE
+            knees = pos[n] + r_t @ KNEES
+            if sequence == 3 and n == "man":
+                points.append(PointReference(n, "nose", nose, (480.0, 200.0), 1.0))
+            if sequence == 5 and n == "woman":
+                points.append(PointReference(n, "nose", nose, (640.0, 180.0), 2.0))
+                points.append(PointReference(n, "knees", knees, (640.0, 360.0), 2.0))
+            if sequence == 5 and n == "man":
+                points.append(PointReference(n, "nose", nose, (320.0, 180.0), 2.0))
+        if sequence == 3:
+            focus = FocusReference(d_man - 2.5, d_man + 1.0, 50.0, 50.0)
+        else:
+            d_w = float(np.linalg.norm(pos["woman"] - x[0:3]))
+            focus = FocusReference(min(d_man, d_w) - 1.0, max(d_man, d_w) + 1.0, 10.0, 10.0)
+        steps.append(StepReference(tuple(targets), tuple(points), focus))
+    return HorizonReference(tuple(steps), shot_name=f"seq{sequence}")
+
+
+def initial_state() -> np.ndarray:
+    from cinepilot.core import model
+    from cinepilot.core.geometry import look_at
+
+    cam = np.array([2.0, -2.0, -3.0])
+    rot = look_at(cam, np.array([8.0, 0.5, -1.2]))
+    return model.DroneState(cam, np.zeros(3), rot, 35.0, 6.0, 4.0).to_vector()
+
+
+def record_problems(horizon: int, n_solves: int, seed: int) -> list[Problem]:
+    """Fly the closed loop with the default solver and keep every problem it solved."""
+    from cinepilot.control.mpc import CineMpc
+    from cinepilot.control.plan import SolveFailure
+    from cinepilot.control.settings import MpcSettings
+    from cinepilot.core import model
+    from cinepilot.core.camera import CameraModel
+
+    settings = MpcSettings(horizon=horizon, time_budget_s=5.0)
+    mpc = CineMpc(settings, CameraModel())
+    rng = np.random.default_rng(seed)
+    x = initial_state()
+    plan = None
+    problems: list[Problem] = []
+    half = n_solves // 2
+    for i in range(n_solves):
+        # Two shots, each flown from the same start as its own closed loop: the shot
+        # script blends between sequences, so an abrupt switch is not a bench problem.
+        if i == half:
+            x = initial_state()
+            plan = None
+            mpc = CineMpc(settings, CameraModel())
+        seq = 3 if i < half else 5
+        now = (i if i < half else i - half) * settings.dt_s
+        ref = reference_for(seq, x, now, horizon, settings.dt_s, rng)
+        problems.append(Problem(now, x.copy(), ref))
+        result = mpc.solve(x, ref, now, plan)
+        plan = result.fallback if isinstance(result, SolveFailure) else result
+        # The plant: the model plus disturbances (wind, imperfect tracking).
+        x = plan.states[1].copy()
+        x[model.P] += rng.normal(0.0, 0.02, 3)
+        x[model.V] += rng.normal(0.0, 0.05, 3)
+        x = model.renormalise(x)
+    return problems
+
+
+def run_solver(solver: str, horizon: int, problems: list[Problem]) -> dict[str, object]:
+    from cinepilot.control.mpc import CineMpc
+    from cinepilot.control.plan import SolveFailure
+    from cinepilot.control.settings import MpcSettings
+    from cinepilot.core.camera import CameraModel
+
+    settings = replace(MpcSettings(horizon=horizon, time_budget_s=5.0), solver=solver)  # type: ignore[arg-type]
+    mpc = CineMpc(settings, CameraModel())
+    times, iters = [], []
+    ok = 0
+    plan = None
+    for i, pr in enumerate(problems):
+        if i == len(problems) // 2:
+            mpc = CineMpc(settings, CameraModel())
+            plan = None
+        result = mpc.solve(pr.state, pr.reference, pr.now_s, plan)
+        stats = result.stats
+        if stats is not None:
+            times.append(stats.solve_time_s * 1e3)
+            iters.append(stats.iterations)
+        if isinstance(result, SolveFailure):
+            plan = result.fallback
+        else:
+            ok += 1
+            plan = result
+    t = np.array(times) if times else np.array([math.nan])
+    return {
+        "solver": solver,
+        "horizon": horizon,
+        "solves": len(problems),
+        "p50_ms": round(float(np.percentile(t, 50)), 3),
+        "p99_ms": round(float(np.percentile(t, 99)), 3),
+        "max_ms": round(float(np.max(t)), 3),
+        "success_rate": round(ok / max(len(problems), 1), 4),
+        "mean_iterations": round(float(np.mean(iters)) if iters else math.nan, 2),
+    }
+
+
+def benchmark(
+    horizons: tuple[int, ...], n_solves: int, seed: int, progress: bool = False
+) -> dict[str, object]:
+    runs: list[dict[str, object]] = []
+    speedup: dict[str, float] = {}
+    speedup_p99: dict[str, float] = {}
+    for n in horizons:
+        t0 = time.perf_counter()
+        problems = record_problems(n, n_solves, seed)
+        if progress:
+            print(
+                f"recorded {len(problems)} problems at N={n} in {time.perf_counter() - t0:.1f} s",
+                file=sys.stderr,
+            )
+        by_solver = {}
+        for solver in SOLVERS:
+            r = run_solver(solver, n, problems)
+            by_solver[solver] = r
+            runs.append(r)
+            if progress:
+                print(
+                    f"  {solver:7s} N={n:<3d} p50 {r['p50_ms']} ms  p99 {r['p99_ms']} ms  "
+                    f"success {r['success_rate']}",
+                    file=sys.stderr,
+                )
+        base, ipopt = by_solver["fatrop"], by_solver["ipopt"]
+        speedup[str(n)] = round(float(ipopt["p50_ms"]) / float(base["p50_ms"]), 2)  # type: ignore[arg-type]
+        speedup_p99[str(n)] = round(float(ipopt["p99_ms"]) / float(base["p99_ms"]), 2)  # type: ignore[arg-type]
+    return {
+        "runs": runs,
+        "speedup_vs_ipopt": speedup,
+        "speedup_vs_ipopt_p99": speedup_p99,
+        "seed": seed,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    horizons = tuple(int(h) for h in str(args.horizons).split(",") if h.strip())
+    n_solves = 60 if args.quick else 300
+    t0 = time.perf_counter()
+    result = benchmark(horizons, n_solves, args.seed, progress=not args.json)
+    result["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(
+        f"{'solver':8s} {'N':>3s} {'solves':>6s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} "
+        f"{'success':>8s} {'iters':>6s}"
+    )
+    for r in result["runs"]:  # type: ignore[attr-defined]
+        print(
+            f"{r['solver']:8s} {r['horizon']:>3d} {r['solves']:>6d} {r['p50_ms']:>8.2f} "
+            f"{r['p99_ms']:>8.2f} {r['max_ms']:>8.2f} {r['success_rate']:>8.3f} "
+            f"{r['mean_iterations']:>6.1f}"
+        )
+    for n, ratio in result["speedup_vs_ipopt"].items():  # type: ignore[attr-defined]
+        print(f"Ipopt / fatrop median solve time at N={n}: {ratio}x")
+    print(f"wall time {result['wall_time_s']} s")
+    return 0

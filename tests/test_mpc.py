@@ -1,0 +1,236 @@
+"""The CineMPC problem: each term does what it says, limits hold, failures are safe."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cinepilot.control.mpc import CineMpc, PinnedLens
+from cinepilot.control.plan import FailureReason, Plan, SolveFailure
+from cinepilot.control.references import (
+    FocusReference,
+    HorizonReference,
+    PointReference,
+    StepReference,
+    TargetReference,
+)
+from cinepilot.control.settings import Bounds, MpcSettings, SafetyLimits
+from cinepilot.core import model, optics
+from cinepilot.core.camera import CameraModel, project
+from cinepilot.core.geometry import look_at
+from cinepilot.tools import bench
+
+CAMERA = CameraModel()
+TARGET = np.array([8.0, 0.0, 0.0])
+
+
+def start_state(f_mm=35.0, focus_m=6.0, f_number=4.0) -> np.ndarray:
+    cam = np.array([0.0, 0.0, -3.0])
+    rot = look_at(cam, TARGET + np.array([0.0, 0.0, -1.0]))
+    return model.DroneState(cam, np.zeros(3), rot, f_mm, focus_m, f_number).to_vector()
+
+
+def constant_reference(n: int, step: StepReference) -> HorizonReference:
+    return HorizonReference(tuple([step] * n))
+
+
+def fly(mpc: CineMpc, x: np.ndarray, reference: HorizonReference, ticks: int):
+    """Closed loop on the model itself; returns final state and every plan."""
+    plan = None
+    plans = []
+    for i in range(ticks):
+        result = mpc.solve(x, reference, i * mpc.settings.dt_s, plan)
+        assert isinstance(result, Plan), getattr(result, "message", "")
+        plan = result
+        plans.append(plan)
+        x = plan.states[1]
+    return x, plans
+
+
+@pytest.fixture(scope="module")
+def mpc() -> CineMpc:
+    return CineMpc(MpcSettings(), CAMERA)
+
+
+def test_dof_term_alone_reaches_desired_near_and_far(mpc):
+    # Only the depth-of-field term: the lens must produce Dn = 4 m and Df = 7 m.
+    step = StepReference(focus=FocusReference(4.0, 7.0, near_weight=10.0, far_weight=10.0))
+    x, _ = fly(mpc, start_state(), constant_reference(mpc.horizon, step), ticks=40)
+    dof = optics.depth_of_field(x[model.FOCAL], x[model.APERTURE], x[model.FOCUS])
+    assert dof.near_m == pytest.approx(4.0, abs=0.05)
+    assert dof.far_m == pytest.approx(7.0, abs=0.05)
+
+
+def test_composition_term_alone_puts_the_point_on_its_pixel(mpc):
+    nose = TARGET + np.array([0.0, 0.0, -1.65])
+    step = StepReference(points=(PointReference("man", "nose", nose, (640.0, 180.0), 1.0),))
+    x, _ = fly(mpc, start_state(), constant_reference(mpc.horizon, step), ticks=30)
+    uv = project(CAMERA, model.rotation_of(x), x[model.P], nose, x[model.FOCAL])
+    assert uv[0] == pytest.approx(640.0, abs=2.0)
+    assert uv[1] == pytest.approx(180.0, abs=2.0)
+
+
+def test_distance_and_rotation_terms():
+    from cinepilot.core.geometry import desired_camera_rotation
+
+    mpc = CineMpc(MpcSettings(), CAMERA)
+    want = desired_camera_rotation(0.0, math.pi, -0.2)  # front shot of a north-facing man
+    step = StepReference(targets=(TargetReference("man", TARGET, 6.0, 1.0, want, 5000.0),))
+    x, _ = fly(mpc, start_state(), constant_reference(mpc.horizon, step), ticks=60)
+    assert np.linalg.norm(x[model.P] - TARGET) == pytest.approx(6.0, abs=0.3)
+    assert np.linalg.norm(model.rotation_of(x) - want) < 0.1
+
+
+def _within(value, low, high, tol=1e-4):
+    return low - tol <= value <= high + tol
+
+
+def test_limits_hold_over_a_closed_loop():
+    safety = SafetyLimits(
+        max_speed_m_s=3.0,
+        max_acceleration_m_s2=2.0,
+        min_target_distance_m=3.0,
+        altitude_m=Bounds(2.0, 20.0),
+        geofence_radius_m=40.0,
+    )
+    settings = MpcSettings(safety=safety)
+    mpc = CineMpc(settings, CAMERA)
+    rng = np.random.default_rng(3)
+    x = bench.initial_state()
+    plan = None
+    for i in range(40):
+        ref = bench.reference_for(5, x, i * settings.dt_s, settings.horizon, settings.dt_s, rng)
+        result = mpc.solve(x, ref, i * settings.dt_s, plan)
+        plan = result.fallback if isinstance(result, SolveFailure) else result
+        lens = settings.lens
+        for k in range(1, plan.horizon + 1):
+            s = plan.states[k]
+            assert np.linalg.norm(s[model.V]) <= safety.max_speed_m_s + 1e-4
+            assert _within(-s[2], safety.altitude_m.low, safety.altitude_m.high)
+            assert np.hypot(s[0], s[1]) <= safety.geofence_radius_m + 1e-4
+            assert _within(s[model.FOCAL], lens.focal_length_mm.low, lens.focal_length_mm.high)
+            assert _within(s[model.FOCUS], lens.focus_distance_m.low, lens.focus_distance_m.high)
+            assert _within(s[model.APERTURE], lens.f_number.low, lens.f_number.high)
+            for tr in ref.steps[k - 1].targets:
+                assert np.linalg.norm(s[model.P] - tr.position_ned_m) >= 3.0 - 1e-3
+        u = plan.inputs
+        assert np.all(np.abs(u[:, model.ACC]) <= safety.max_acceleration_m_s2 + 1e-6)
+        assert np.all(np.abs(u[:, model.OMEGA]) <= safety.max_gimbal_rate_rad_s + 1e-6)
+        assert np.all(np.abs(u[:, 6]) <= lens.focal_rate_mm_s + 1e-6)
+        x = plan.states[1]
+
+
+def test_baseline_never_changes_the_intrinsics():
+    pinned = PinnedLens(35.0, 5.0, 4.0)
+    mpc = CineMpc(MpcSettings(), CAMERA, pinned_lens=pinned)
+    nose = TARGET + np.array([0.0, 0.0, -1.65])
+    step = StepReference(
+        points=(PointReference("man", "nose", nose, (640.0, 180.0), 1.0),),
+        focus=FocusReference(4.0, 7.0, 50.0, 50.0),
+    )
+    # The lens reports other values: the baseline presets it and never moves it.
+    _, plans = fly(mpc, start_state(80.0, 9.0, 2.0), constant_reference(mpc.horizon, step), 15)
+    for plan in plans:
+        assert np.allclose(plan.states[:, model.LENS], [35.0, 5.0, 4.0])
+        assert np.allclose(plan.inputs[:, model.LENS_RATES], 0.0)
+
+
+def test_fatrop_and_ipopt_agree_on_the_same_problem():
+    step = StepReference(
+        points=(
+            PointReference("man", "nose", TARGET + np.array([0, 0, -1.65]), (600.0, 200.0), 1.0),
+        ),
+        focus=FocusReference(5.0, 9.0, 10.0, 10.0),
+        targets=(TargetReference("man", TARGET, 6.0, 1.0),),
+    )
+    ref = constant_reference(5, step)
+    a = CineMpc(MpcSettings(solver="fatrop", tolerance=1e-8), CAMERA).solve(start_state(), ref, 0.0)
+    b = CineMpc(MpcSettings(solver="ipopt", tolerance=1e-8), CAMERA).solve(start_state(), ref, 0.0)
+    assert isinstance(a, Plan) and isinstance(b, Plan)
+    assert a.costs.total == pytest.approx(b.costs.total, rel=1e-4)
+    assert np.allclose(a.states, b.states, atol=1e-3)
+
+
+def test_infeasible_bounds_give_a_typed_failure_and_a_safe_fallback(mpc):
+    step = StepReference(focus=FocusReference(4.0, 7.0, 10.0, 10.0))
+    ref = constant_reference(mpc.horizon, step)
+    good = mpc.solve(start_state(), ref, 0.0)
+    assert isinstance(good, Plan)
+    # A target 1 m away with 4 m required and little thrust: no plan can satisfy it.
+    safety = replace(SafetyLimits(), min_target_distance_m=4.0, max_acceleration_m_s2=0.2)
+    tight = CineMpc(MpcSettings(safety=safety, max_iterations=50), CAMERA)
+    x = start_state()
+    near = x[model.P] + np.array([1.0, 0.0, 0.0])
+    bad = constant_reference(5, StepReference(targets=(TargetReference("man", near),)))
+    result = tight.solve(x, bad, 0.1, warm_start=good)
+    assert isinstance(result, SolveFailure)
+    assert result.reason in (FailureReason.NOT_CONVERGED, FailureReason.TIMEOUT)
+    assert result.fallback.kind == "previous"
+    assert np.all(np.isfinite(result.fallback.states))
+    assert np.all(np.abs(result.fallback.inputs[:, model.ACC]) <= 0.2 + 1e-9 + 3.0)
+
+
+def test_zero_time_budget_flies_the_rest_of_the_previous_plan(mpc):
+    step = StepReference(focus=FocusReference(4.0, 7.0, 10.0, 10.0))
+    ref = constant_reference(mpc.horizon, step)
+    good = mpc.solve(start_state(), ref, 0.0)
+    assert isinstance(good, Plan)
+    result = mpc.solve(good.states[1], ref, 0.3, warm_start=good, time_budget_s=0.0)
+    assert isinstance(result, SolveFailure)
+    assert result.reason is FailureReason.NO_TIME
+    fb = result.fallback
+    assert fb.kind == "previous"
+    # The fallback starts where the previous plan is at that time and replays its inputs.
+    assert np.allclose(fb.states[0], good.states[1], atol=1e-9)
+    assert np.allclose(fb.inputs[0], good.inputs[1])
+    # Beyond the end of the previous plan: braking within the acceleration limit.
+    late = mpc.solve(good.states[1], ref, 10.0, warm_start=good, time_budget_s=0.0)
+    assert isinstance(late, SolveFailure) and late.fallback.kind == "hold"
+    a_max = mpc.settings.safety.max_acceleration_m_s2
+    assert np.all(np.abs(late.fallback.inputs[:, model.ACC]) <= a_max + 1e-12)
+
+
+def test_non_finite_inputs_never_reach_the_solver(mpc):
+    x = start_state()
+    x[0] = math.nan
+    step = StepReference(focus=FocusReference(4.0, 7.0, 10.0, 10.0))
+    result = mpc.solve(x, constant_reference(mpc.horizon, step), 0.0)
+    assert isinstance(result, SolveFailure) and result.reason is FailureReason.INVALID_INPUT
+    assert np.all(np.isfinite(result.fallback.states))
+    bad_step = StepReference(focus=FocusReference(math.nan, 7.0, 10.0, 10.0))
+    result = mpc.solve(start_state(), constant_reference(mpc.horizon, bad_step), 0.0)
+    assert isinstance(result, SolveFailure) and result.reason is FailureReason.INVALID_INPUT
+    short = HorizonReference((step,))
+    result = mpc.solve(start_state(), short, 0.0)
+    assert isinstance(result, SolveFailure) and result.reason is FailureReason.INVALID_INPUT
+
+
+def test_braking_fallback_stops_the_vehicle():
+    from cinepilot.control.fallback import hold_plan
+
+    x = start_state()
+    x[model.V] = [3.0, -2.0, 0.5]
+    plan = hold_plan(x, 0.0, 0.3, 10, 2.0)
+    assert np.allclose(plan.states[-1][model.V], 0.0, atol=1e-9)
+    assert np.allclose(plan.states[:, model.LENS], x[model.LENS])
+    assert np.all(np.abs(plan.inputs[:, model.ACC]) <= 2.0 + 1e-12)
+
+
+def test_plan_sampling_is_continuous():
+    mpc = CineMpc(MpcSettings(), CAMERA)
+    step = StepReference(
+        points=(
+            PointReference("man", "nose", TARGET + np.array([0, 0, -1.65]), (600.0, 200.0), 1.0),
+        )
+    )
+    plan = mpc.solve(start_state(), constant_reference(5, step), 0.0)
+    assert isinstance(plan, Plan)
+    for k in range(1, plan.horizon):
+        t = k * plan.dt_s
+        before, _ = plan.sample(t - 1e-7)
+        after, _ = plan.sample(t)
+        assert np.allclose(before[:6], after[:6], atol=1e-5)
+        assert np.allclose(after, plan.states[k], atol=1e-9)
