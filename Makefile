@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+SRC := $(wildcard cinepilot sitl)
 
 .PHONY: test lint typecheck unit sim bench evaluate clean
 
@@ -13,11 +14,11 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 lint: $(STAMP)
-	$(BIN)/ruff check cinepilot sitl tests
-	$(BIN)/ruff format --check cinepilot sitl tests
+	$(BIN)/ruff check $(SRC) tests
+	$(BIN)/ruff format --check $(SRC) tests
 
 typecheck: $(STAMP)
-	$(BIN)/mypy cinepilot sitl
+	$(BIN)/mypy $(SRC)
 
 unit: $(STAMP)
 	$(BIN)/pytest -q
