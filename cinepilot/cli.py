@@ -14,6 +14,7 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "dof": ("cinepilot.tools.dof", "depth-of-field calculator (thin lens)"),
     "bench": ("cinepilot.tools.bench", "solve-time benchmark of the MPC, fatrop vs Ipopt"),
+    "check": ("cinepilot.config.check", "validate a config and print the resolved timeline"),
 }
 
 

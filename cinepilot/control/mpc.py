@@ -394,10 +394,10 @@ class CineMpc:
         for k, step in enumerate(reference.steps, start=1):
             o = lay.stage(k)
             fr = step.focus
-            if math.isinf(fr.far_m):
-                inv_far, scale = 0.0, (2.0 * max(fr.near_m, 1.0)) ** 2
-            else:
-                inv_far, scale = 1.0 / fr.far_m, fr.far_m**2
+            # The inverse-distance far error is scaled by Df*^2 (see costs.dof_cost), capped
+            # at four times the desired near limit: continuous as Df* blends to infinity.
+            inv_far = 0.0 if math.isinf(fr.far_m) else 1.0 / fr.far_m
+            scale = min(fr.far_m, 4.0 * max(fr.near_m, 1.0)) ** 2
             p[o : o + 5] = [fr.near_m, inv_far, scale, fr.near_weight, fr.far_weight]
             if len(step.targets) > lay.max_targets:
                 raise ValueError(

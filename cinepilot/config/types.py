@@ -1,0 +1,45 @@
+"""Constrained scalar types shared by the config sections.
+
+Scalars are strict: TOML already types its values, so a string where a number belongs,
+or ``"yes"`` where a boolean belongs, is a mistake to report rather than to coerce.
+Integers are accepted where a float is expected (``dt_s = 1`` means 1.0 s).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from pydantic import AfterValidator, ConfigDict, Field
+from pydantic import BaseModel as _PydanticBaseModel
+
+from cinepilot.shots.script import MAX_WEIGHT
+
+
+class Section(_PydanticBaseModel):
+    """Base of every config table: unknown keys are errors, values are immutable."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        frozen=True,
+        allow_inf_nan=False,
+        validate_default=True,
+        use_attribute_docstrings=True,
+    )
+
+
+def _not_nan(value: float) -> float:
+    if math.isnan(value):
+        raise ValueError("must be a number or inf, not nan")
+    return value
+
+
+Real = Annotated[float, Field(strict=True)]
+PositiveReal = Annotated[float, Field(strict=True, gt=0.0)]
+NonNegativeReal = Annotated[float, Field(strict=True, ge=0.0)]
+#: A float that may be ``inf`` (TOML writes it ``inf``), never nan.
+RealOrInf = Annotated[float, Field(strict=True, allow_inf_nan=True), AfterValidator(_not_nan)]
+Weight = Annotated[float, Field(strict=True, ge=0.0, le=MAX_WEIGHT)]
+Normalised = Annotated[float, Field(strict=True, ge=0.0, le=1.0)]
+#: Names that appear in Zenoh keys and in shot scripts: letters, digits, '_' and '-'.
+Identifier = Annotated[str, Field(strict=True, pattern=r"^[A-Za-z0-9_-]{1,64}$")]
