@@ -159,7 +159,8 @@ def test_paper_config_camera_and_controller_settings() -> None:
     assert settings.horizon == 5
     assert settings.solver == "fatrop"
     assert settings.max_targets == 2
-    assert settings.max_points_per_target == 2  # the woman's nose and knees in seq. 5
+    # Seq. 4's close-up and seq. 5's nose and knees of the man overlap during the blend.
+    assert settings.max_points_per_target == 3
     assert settings.lens == LensLimits(
         focal_length_mm=Bounds(20.0, 300.0),
         focus_distance_m=Bounds(1.0, 100.0),
@@ -268,14 +269,19 @@ def test_replace_shots_revalidates_and_keeps_mpc_slots() -> None:
     replaced = config.replace_shots(one)
     assert [s.name for s in replaced.shot_script().sequences] == ["close"]
     assert replaced.mpc_settings() == config.mpc_settings()
-    # Three points of one target do not fit the two slots the running MPC was built with.
+    # Four points of one target do not fit the three slots the running MPC was built with.
     three = {
         "sequences": [
             {
                 "name": "many",
                 "targets": {
                     "man": {
-                        "composition": {"nose": [0.5, 0.3], "knees": [0.5, 0.7], "feet": [0.5, 0.9]}
+                        "composition": {
+                            "nose": [0.5, 0.3],
+                            "knees": [0.5, 0.7],
+                            "feet": [0.5, 0.9],
+                            "head_top": [0.5, 0.1],
+                        }
                     }
                 },
             }
@@ -472,7 +478,7 @@ BAD = [
         _text('solver = "fatrop"', 'solver = "fatrop"\nmax_points_per_target = 1'),
         "mpc.max_points_per_target",
         "1",
-        "set at least 2",
+        "set at least 3",
     ),
     Bad(
         "ceiling below floor",

@@ -191,6 +191,28 @@ class CineMpc:
         inner = "fatrop" if self.solver_name == "fatrop" else "ipopt"
         cold_opts[inner] = {**opts[inner], "max_iter": s.max_iterations_cold}
         self._cold_solver = ca.nlpsol("cinempc_cold", self.solver_name, nlp, cold_opts)
+        self._rescue: ca.Function | None = None
+        if s.rescue_solver is not None and s.rescue_solver != self.solver_name:
+            self._rescue = ca.nlpsol(
+                "cinempc_rescue",
+                s.rescue_solver,
+                nlp,
+                {
+                    "expand": True,
+                    "ipopt": {
+                        "print_level": 0,
+                        "sb": "yes",
+                        "max_iter": s.max_iterations_cold,
+                        "tol": s.tolerance,
+                        "mu_init": s.barrier_init,
+                        # The whole solve is checked against the budget afterwards; this
+                        # bounds how far past it a rescue can run.
+                        "max_wall_time": max(s.time_budget_s, 1e-3),
+                    },
+                    "print_time": False,
+                    "error_on_fail": False,
+                },
+            )
         # The solver's last finite iterate (converged or not) and its time: the next solve
         # starts from it when the caller has no better plan (e.g. after a failure).
         self._last_iterate: Plan | None = None
@@ -414,7 +436,10 @@ class CineMpc:
                 p[t + 14] = tr.rotation_weight
                 used[k - 1, i] = True
             counts: dict[str, int] = {}
-            for j, pr in enumerate(step.points):
+            # Zero-weight points (e.g. the outgoing shot's points at the end of a blend)
+            # contribute nothing: they take no slot.
+            active_points = [pr for pr in step.points if pr.weight != 0.0]
+            for j, pr in enumerate(active_points):
                 if j >= lay.max_points or counts.get(pr.target_id, 0) >= per_target:
                     raise ValueError(
                         f"too many image points: the problem was built for {per_target} per "
@@ -492,9 +517,10 @@ class CineMpc:
         w0 = np.clip(w0, lbw, ubw)
         solver = self._solver if guess is not None else self._cold_solver
 
+        args = {"x0": w0, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
         t0 = time.perf_counter()
         try:
-            sol = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+            sol = solver(**args)
         except RuntimeError as exc:
             return fail(FailureReason.SOLVER_ERROR, f"{self.solver_name} raised: {exc}")
         elapsed = time.perf_counter() - t0
@@ -506,6 +532,21 @@ class CineMpc:
             solve_time_s=elapsed,
             status=str(st.get("return_status", "")),
         )
+        left = budget - elapsed
+        if not stats.success and self._rescue is not None and left > 0.0:
+            try:
+                sol = self._rescue(**args)
+            except RuntimeError as exc:
+                return fail(FailureReason.SOLVER_ERROR, f"rescue raised: {exc}", stats)
+            elapsed = time.perf_counter() - t0
+            st = self._rescue.stats()
+            stats = SolveStats(
+                solver=f"{self.solver_name}+{self.settings.rescue_solver}",
+                success=bool(st.get("success", False)),
+                iterations=stats.iterations + int(st.get("iter_count", -1)),
+                solve_time_s=elapsed,
+                status=str(st.get("return_status", "")),
+            )
         w = np.asarray(sol["x"], dtype=float).reshape(-1)
         if not np.all(np.isfinite(w)):
             self._last_iterate = None

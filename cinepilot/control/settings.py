@@ -82,6 +82,10 @@ class MpcSettings:
     dt_s: float = 0.3
     horizon: int = 5
     solver: SolverName = "fatrop"
+    #: Solver that re-solves a problem the main solver failed to converge on, within what is
+    #: left of the time budget (Ipopt's restoration phase rescues what fatrop gives up on).
+    #: None disables the rescue (the bench measures each solver alone).
+    rescue_solver: SolverName | None = "ipopt"
     time_budget_s: float = 0.2
     max_iterations: int = 150
     #: Iteration limit of a solve with no previous solution to start from (engagement):

@@ -387,9 +387,24 @@ class ShotScript:
         )
 
     def max_points_per_target(self) -> int:
-        """Most image points any sequence asks of one target (at least 1): the MPC's slots."""
-        counts = [len(t.points) for seq in self.sequences for t in seq.targets]
-        return max([1, *counts])
+        """Most image points one target can carry at once (at least 1): the MPC's slots.
+
+        While a sequence blends in, the outgoing sequence's points are still weighted, so
+        each sequence counts together with the one before it.
+        """
+        counts = [1]
+        for i, seq in enumerate(self.sequences):
+            pair = self.sequences[max(i - 1, 0) : i + 1]
+            for target in seq.targets:
+                names = {
+                    p.point_name
+                    for other in pair
+                    for shot in (other.target(target.target_id),)
+                    if shot is not None
+                    for p in shot.points
+                }
+                counts.append(len(names))
+        return max(counts)
 
 
 def tracked_point_names(script: ShotScript, target_id: str) -> tuple[str, ...]:

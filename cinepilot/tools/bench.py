@@ -173,7 +173,7 @@ def record_problems(horizon: int, n_solves: int, seed: int) -> list[Problem]:
     from cinepilot.core import model
     from cinepilot.core.camera import CameraModel
 
-    settings = MpcSettings(horizon=horizon, time_budget_s=5.0)
+    settings = MpcSettings(horizon=horizon, time_budget_s=5.0, rescue_solver=None)
     mpc = CineMpc(settings, CameraModel())
     rng = np.random.default_rng(seed)
     x = initial_state()
@@ -207,7 +207,10 @@ def run_solver(solver: str, horizon: int, problems: list[Problem]) -> dict[str, 
     from cinepilot.control.settings import MpcSettings
     from cinepilot.core.camera import CameraModel
 
-    settings = replace(MpcSettings(horizon=horizon, time_budget_s=5.0), solver=solver)  # type: ignore[arg-type]
+    settings = replace(
+        MpcSettings(horizon=horizon, time_budget_s=5.0, rescue_solver=None),
+        solver=solver,  # type: ignore[arg-type]
+    )
     mpc = CineMpc(settings, CameraModel())
     times, iters = [], []
     ok = 0
