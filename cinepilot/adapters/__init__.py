@@ -1,0 +1,1 @@
+"""Adapters to external protocols: MAVLink, MAVSDK, Zenoh."""

@@ -1,0 +1,1 @@
+"""Versioned JSON message schemas exchanged over Zenoh (lens state and lens commands)."""

@@ -1,0 +1,238 @@
+"""Lens messages: the Zenoh schemas of ``lens/state`` and ``lens/command``, strictly parsed.
+
+Schema ``cinepilot/lens_state/1``
+=================================
+
+Key ``<prefix>/lens/state``, published by the lens controller; a UTF-8 JSON object::
+
+    {"schema": "cinepilot/lens_state/1", "stamp_s": 12.3,
+     "focal_length_mm": 35.0, "focus_distance_m": 5.0, "f_number": 4.0}
+
+- ``stamp_s``: when the lens was at this state [s], on the clock shared with the daemon; >= 0.
+- ``focal_length_mm``: focal length [mm], > 0.
+- ``focus_distance_m``: distance from the camera at which the lens is focused [m], > 0.
+- ``f_number``: aperture as an f-number (focal length / pupil diameter) [1], > 0.
+
+Schema ``cinepilot/lens_command/1``
+===================================
+
+Key ``<prefix>/lens/command``, published by cinepilot; the state fields (the setpoints)
+plus the rates the MPC plans for them over the next step::
+
+    {"schema": "cinepilot/lens_command/1", "stamp_s": 12.3,
+     "focal_length_mm": 35.0, "focus_distance_m": 5.0, "f_number": 4.0,
+     "focal_rate_mm_s": 2.0, "focus_rate_m_s": -0.5, "f_number_rate_1_s": 0.0}
+
+- ``focal_rate_mm_s``, ``focus_rate_m_s``, ``f_number_rate_1_s``: planned rates of change
+  [mm/s, m/s, 1/s], *signed* (they are the MPC's lens inputs), used as feed-forward by the
+  lens controller; finite, any sign.
+
+All fields are required. Anything else is rejected with :class:`MessageError`: unknown
+fields, wrong types, booleans where numbers are due, non-finite numbers (including the
+``NaN``/``Infinity`` literals some encoders emit), duplicate keys, a negative stamp and
+non-positive lens values. A new incompatible layout gets a new schema number.
+Range checks against a particular lens (its focal range, its rate limits) are the
+receiver's business, not the schema's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from enum import Enum
+from typing import Any
+
+LENS_STATE_SCHEMA = "cinepilot/lens_state/1"
+LENS_COMMAND_SCHEMA = "cinepilot/lens_command/1"
+MAX_PAYLOAD_BYTES = 4 * 1024
+
+_VALUES = ("focal_length_mm", "focus_distance_m", "f_number")
+_RATES = ("focal_rate_mm_s", "focus_rate_m_s", "f_number_rate_1_s")
+
+
+class MessageReason(str, Enum):
+    """Why a message was rejected; the ``value`` is the counter key."""
+
+    MALFORMED = "malformed"  # not UTF-8, not JSON, too large, duplicate keys
+    NOT_OBJECT = "not_object"
+    SCHEMA = "schema"
+    UNKNOWN_FIELD = "unknown_field"
+    MISSING_FIELD = "missing_field"
+    TYPE = "type"
+    NON_FINITE = "non_finite"
+    OUT_OF_RANGE = "out_of_range"
+
+
+class MessageError(ValueError):
+    """A message was rejected. ``reason`` says why (for counters), the message says where."""
+
+    def __init__(self, reason: MessageReason, detail: str) -> None:
+        super().__init__(f"{reason.value}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass(frozen=True)
+class LensState:
+    """The lens as it is (schema ``cinepilot/lens_state/1``). Checked on construction."""
+
+    stamp_s: float
+    focal_length_mm: float
+    focus_distance_m: float
+    f_number: float
+
+    def __post_init__(self) -> None:
+        _check_stamp(self)
+        _check_positive(self, _VALUES)
+
+
+@dataclass(frozen=True)
+class LensCommand:
+    """Lens setpoints and their planned signed rates (schema ``cinepilot/lens_command/1``)."""
+
+    stamp_s: float
+    focal_length_mm: float
+    focus_distance_m: float
+    f_number: float
+    focal_rate_mm_s: float = 0.0
+    focus_rate_m_s: float = 0.0
+    f_number_rate_1_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_stamp(self)
+        _check_positive(self, _VALUES)
+        for name in _RATES:
+            object.__setattr__(self, name, _number(getattr(self, name), name))
+
+
+LensMessage = LensState | LensCommand
+Payload = bytes | bytearray | memoryview | str | Mapping[str, Any]
+
+
+def parse_lens_state(payload: Payload) -> LensState:
+    """Parse a ``cinepilot/lens_state/1`` payload. Raises :class:`MessageError` only."""
+    obj = _object(payload, LENS_STATE_SCHEMA, ("schema", "stamp_s", *_VALUES))
+    return LensState(**{name: _number(obj[name], name) for name in ("stamp_s", *_VALUES)})
+
+
+def parse_lens_command(payload: Payload) -> LensCommand:
+    """Parse a ``cinepilot/lens_command/1`` payload. Raises :class:`MessageError` only."""
+    names = ("stamp_s", *_VALUES, *_RATES)
+    obj = _object(payload, LENS_COMMAND_SCHEMA, ("schema", *names))
+    return LensCommand(**{name: _number(obj[name], name) for name in names})
+
+
+def to_dict(message: LensMessage) -> dict[str, Any]:
+    """The JSON object of a lens message; inverse of parsing."""
+    schema = LENS_STATE_SCHEMA if isinstance(message, LensState) else LENS_COMMAND_SCHEMA
+    return {"schema": schema, **asdict(message)}
+
+
+def encode(message: LensMessage) -> bytes:
+    """UTF-8 JSON payload of a lens message, as published on ``lens/state``/``lens/command``."""
+    if not isinstance(message, (LensState, LensCommand)):
+        raise TypeError(f"not a lens message: {type(message).__name__}")
+    return json.dumps(to_dict(message), allow_nan=False, separators=(",", ":")).encode()
+
+
+# ---------------------------------------------------------------------------- helpers
+# Local on purpose: cinepilot.estimation.tracks has the same checks, but they raise
+# TrackError, and a lens reject must not be counted as a track reject.
+
+
+def _check_stamp(message: LensMessage) -> None:
+    stamp = _number(message.stamp_s, "stamp_s")
+    if stamp < 0.0:
+        raise MessageError(MessageReason.OUT_OF_RANGE, f"stamp_s {stamp} is negative")
+    object.__setattr__(message, "stamp_s", stamp)
+
+
+def _check_positive(message: LensMessage, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = _number(getattr(message, name), name)
+        if value <= 0.0:
+            raise MessageError(MessageReason.OUT_OF_RANGE, f"{name} {value} must be > 0")
+        object.__setattr__(message, name, value)
+
+
+def _object(payload: Payload, schema: str, allowed: tuple[str, ...]) -> Mapping[str, Any]:
+    obj = payload if isinstance(payload, Mapping) else _decode(payload)
+    if not isinstance(obj, Mapping):
+        raise MessageError(
+            MessageReason.NOT_OBJECT, f"payload is a {type(obj).__name__}, not an object"
+        )
+    for key in obj:
+        if not isinstance(key, str) or key not in allowed:
+            raise MessageError(MessageReason.UNKNOWN_FIELD, f"unknown field {key!r}")
+    if "schema" not in obj:
+        raise MessageError(MessageReason.SCHEMA, "missing 'schema'")
+    if not isinstance(obj["schema"], str) or obj["schema"] != schema:
+        raise MessageError(
+            MessageReason.SCHEMA, f"schema {obj['schema']!r} is not supported (want {schema!r})"
+        )
+    for key in allowed:
+        if key not in obj:
+            raise MessageError(MessageReason.MISSING_FIELD, f"missing {key!r}")
+    return obj
+
+
+def _decode(payload: Any) -> Any:
+    if isinstance(payload, (bytes, bytearray, memoryview)):
+        raw = bytes(payload)
+        if len(raw) > MAX_PAYLOAD_BYTES:
+            raise MessageError(MessageReason.MALFORMED, f"payload of {len(raw)} bytes is too large")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise MessageError(MessageReason.MALFORMED, f"payload is not UTF-8: {exc}") from None
+    elif isinstance(payload, str):
+        text = payload
+        if len(text) > MAX_PAYLOAD_BYTES:
+            raise MessageError(
+                MessageReason.MALFORMED, f"payload of {len(text)} chars is too large"
+            )
+    else:
+        raise MessageError(MessageReason.NOT_OBJECT, f"payload is a {type(payload).__name__}")
+    try:
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
+    except MessageError:
+        raise
+    except RecursionError:
+        raise MessageError(MessageReason.MALFORMED, "payload is nested too deeply") from None
+    except ValueError as exc:  # json.JSONDecodeError is a ValueError
+        raise MessageError(MessageReason.MALFORMED, f"payload is not JSON: {exc}") from None
+
+
+def _reject_constant(name: str) -> Any:
+    raise MessageError(MessageReason.NON_FINITE, f"JSON literal {name} is not a finite number")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise MessageError(MessageReason.MALFORMED, f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _number(value: Any, name: str) -> float:
+    # bool is an int subclass: True must not become 1.0.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(
+            MessageReason.TYPE, f"{name} must be a number, got {type(value).__name__}"
+        )
+    try:
+        number = float(value)
+    except OverflowError:
+        raise MessageError(MessageReason.NON_FINITE, f"{name} does not fit a float") from None
+    if not math.isfinite(number):
+        raise MessageError(MessageReason.NON_FINITE, f"{name} is {number}")
+    return number
+
+
+def field_names(message_type: type[LensState] | type[LensCommand]) -> tuple[str, ...]:
+    """The JSON field names of a message type, ``schema`` first."""
+    return ("schema", *(f.name for f in fields(message_type)))
