@@ -1,0 +1,147 @@
+"""From plans to the commands that leave the process: pure, no I/O, no clock.
+
+A :class:`PlanFollower` holds the latest plan and turns it into vehicle setpoints,
+gimbal commands and lens setpoints at any time. When a new plan arrives, the follower
+blends from the old plan to the new one over ``blend_s`` (smoothstep), so position,
+velocity and the lens stay continuous across re-plans (the paper's spline module): the
+new plan starts from the measured state, the old one from an earlier prediction, and
+switching at once would put a step into the setpoint stream.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cinepilot.control.plan import Plan
+from cinepilot.core import model
+from cinepilot.core.geometry import FloatArray, camera_rpy, nearest_rotation, wrap_angle
+
+
+@dataclass(frozen=True)
+class VehicleSetpoint:
+    """SET_POSITION_TARGET_LOCAL_NED content: position + velocity + acceleration + yaw."""
+
+    stamp_s: float
+    position_ned_m: FloatArray
+    velocity_ned_m_s: FloatArray
+    acceleration_ned_m_s2: FloatArray
+    yaw_rad: float
+    yaw_rate_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class GimbalCommand:
+    """Camera pitch and yaw in the earth frame (NED), with their rates (feed-forward)."""
+
+    stamp_s: float
+    pitch_rad: float
+    yaw_rad: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+
+
+@dataclass(frozen=True)
+class LensSetpoint:
+    """Lens targets and the planned rates towards them."""
+
+    stamp_s: float
+    focal_length_mm: float
+    focus_distance_m: float
+    f_number: float
+    focal_rate_mm_s: float
+    focus_rate_m_s: float
+    f_number_rate_1_s: float
+
+
+def _smoothstep(a: float) -> float:
+    a = min(max(a, 0.0), 1.0)
+    return a * a * (3.0 - 2.0 * a)
+
+
+class PlanFollower:
+    """Samples the current plan, blending in a new plan over ``blend_s`` seconds."""
+
+    def __init__(self, blend_s: float = 0.3, derivative_step_s: float = 0.05) -> None:
+        if blend_s < 0.0 or derivative_step_s <= 0.0:
+            raise ValueError("blend_s must be >= 0 and derivative_step_s > 0")
+        self.blend_s = blend_s
+        self.derivative_step_s = derivative_step_s
+        self._plan: Plan | None = None
+        self._previous: Plan | None = None
+        self._blend_start_s = -math.inf
+
+    @property
+    def plan(self) -> Plan | None:
+        return self._plan
+
+    def reset(self) -> None:
+        self._plan = None
+        self._previous = None
+        self._blend_start_s = -math.inf
+
+    def update(self, plan: Plan, now_s: float) -> None:
+        """Adopt ``plan`` from ``now_s`` on, blending from the plan flown until now."""
+        self._previous = self._plan
+        self._plan = plan
+        self._blend_start_s = now_s
+
+    def sample(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        """Blended (state, input) at ``t_s``. Raises LookupError before any plan."""
+        if self._plan is None:
+            raise LookupError("no plan to follow")
+        x_new, u_new = self._plan.sample(t_s)
+        a = _smoothstep((t_s - self._blend_start_s) / self.blend_s) if self.blend_s > 0 else 1.0
+        if self._previous is None or a >= 1.0:
+            return x_new, u_new
+        x_old, u_old = self._previous.sample(t_s)
+        x = (1.0 - a) * x_old + a * x_new
+        x[model.ROT] = nearest_rotation(x[model.ROT].reshape(3, 3)).reshape(9)
+        return x, (1.0 - a) * u_old + a * u_new
+
+    def vehicle_setpoint(self, t_s: float) -> VehicleSetpoint:
+        x, u = self.sample(t_s)
+        _, _, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
+        _, _, yaw_next = camera_rpy(
+            self.sample(t_s + self.derivative_step_s)[0][model.ROT].reshape(3, 3)
+        )
+        return VehicleSetpoint(
+            stamp_s=t_s,
+            position_ned_m=x[model.P].copy(),
+            velocity_ned_m_s=x[model.V].copy(),
+            acceleration_ned_m_s2=u[model.ACC].copy(),
+            yaw_rad=yaw,
+            yaw_rate_rad_s=float(wrap_angle(yaw_next - yaw)) / self.derivative_step_s,
+        )
+
+    def gimbal_command(self, t_s: float) -> GimbalCommand:
+        x, _ = self.sample(t_s)
+        x_next, _ = self.sample(t_s + self.derivative_step_s)
+        _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
+        _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
+        h = self.derivative_step_s
+        return GimbalCommand(
+            stamp_s=t_s,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
+            pitch_rate_rad_s=(pitch_n - pitch) / h,
+            yaw_rate_rad_s=float(wrap_angle(yaw_n - yaw)) / h,
+        )
+
+    def lens_setpoint(self, t_s: float) -> LensSetpoint:
+        x, u = self.sample(t_s)
+        return LensSetpoint(
+            stamp_s=t_s,
+            focal_length_mm=float(x[model.FOCAL]),
+            focus_distance_m=float(x[model.FOCUS]),
+            f_number=float(x[model.APERTURE]),
+            focal_rate_mm_s=float(u[6]),
+            focus_rate_m_s=float(u[7]),
+            f_number_rate_1_s=float(u[8]),
+        )
+
+
+def as_array(values: list[float] | tuple[float, ...] | FloatArray) -> FloatArray:
+    return np.asarray(values, dtype=float).reshape(-1)

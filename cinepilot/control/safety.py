@@ -1,0 +1,125 @@
+"""The independent clamp before every send (SPEC section 4: geofence / min distance).
+
+Whatever the planner produced, nothing non-finite or beyond a configured limit leaves
+the process. The clamp knows only the limits and the latest target estimates; it does
+not trust the plan. A command that cannot be made finite is refused (``None``): the
+caller then sends nothing, which every autopilot answers with its own hold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import replace
+
+import numpy as np
+
+from cinepilot.control.commands import GimbalCommand, LensSetpoint, VehicleSetpoint
+from cinepilot.control.settings import LensLimits, SafetyLimits
+from cinepilot.core.geometry import FloatArray
+
+
+def _finite(*values: object) -> bool:
+    for v in values:
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(a)):
+            return False
+    return True
+
+
+def _clip_norm(v: FloatArray, limit: float) -> tuple[FloatArray, bool]:
+    n = float(np.linalg.norm(v))
+    if n <= limit:
+        return v, False
+    return v * (limit / n), True
+
+
+def clamp_vehicle_setpoint(
+    sp: VehicleSetpoint,
+    limits: SafetyLimits,
+    home_ned_m: FloatArray,
+    targets_ned_m: Iterable[FloatArray] = (),
+) -> tuple[VehicleSetpoint | None, tuple[str, ...]]:
+    """Clamp position (altitude band, geofence, distance to targets), speed and acceleration."""
+    if not _finite(sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, sp.yaw_rad,
+                   sp.yaw_rate_rad_s, home_ned_m):  # fmt: skip
+        return None, ("non_finite",)
+    reasons: list[str] = []
+    p = np.array(sp.position_ned_m, dtype=float)
+    home = np.asarray(home_ned_m, dtype=float)
+    # Min distance first, then the fence and altitude: those must win if they conflict.
+    for t in targets_ned_m:
+        t = np.asarray(t, dtype=float)
+        if not _finite(t):
+            continue
+        d = p - t
+        n = float(np.linalg.norm(d))
+        if n < limits.min_target_distance_m:
+            direction = d / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
+            p = t + direction * limits.min_target_distance_m
+            reasons.append("min_target_distance")
+    horizontal = p[0:2] - home[0:2]
+    r = float(np.linalg.norm(horizontal))
+    if r > limits.geofence_radius_m:
+        p[0:2] = home[0:2] + horizontal * (limits.geofence_radius_m / r)
+        reasons.append("geofence")
+    down_low = home[2] - limits.altitude_m.high
+    down_high = home[2] - limits.altitude_m.low
+    if not (down_low <= p[2] <= down_high):
+        p[2] = min(max(p[2], down_low), down_high)
+        reasons.append("altitude")
+    v, cut_v = _clip_norm(np.array(sp.velocity_ned_m_s, dtype=float), limits.max_speed_m_s)
+    if cut_v:
+        reasons.append("speed")
+    a = np.clip(
+        sp.acceleration_ned_m_s2, -limits.max_acceleration_m_s2, limits.max_acceleration_m_s2
+    )
+    if not np.array_equal(a, sp.acceleration_ned_m_s2):
+        reasons.append("acceleration")
+    yaw = math.remainder(sp.yaw_rad, 2.0 * math.pi)
+    # The vehicle yaws to carry the camera: its rate is bounded by the camera's.
+    w = limits.max_gimbal_rate_rad_s
+    yaw_rate = min(max(sp.yaw_rate_rad_s, -w), w)
+    out = replace(sp, position_ned_m=p, velocity_ned_m_s=v, acceleration_ned_m_s2=a, yaw_rad=yaw,
+                  yaw_rate_rad_s=yaw_rate)  # fmt: skip
+    return out, tuple(reasons)
+
+
+def clamp_gimbal_command(
+    cmd: GimbalCommand, limits: SafetyLimits
+) -> tuple[GimbalCommand | None, tuple[str, ...]]:
+    if not _finite(cmd.pitch_rad, cmd.yaw_rad, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s):
+        return None, ("non_finite",)
+    reasons = []
+    pitch = limits.gimbal_pitch_rad.clamp(cmd.pitch_rad)
+    if pitch != cmd.pitch_rad:
+        reasons.append("gimbal_pitch")
+    w = limits.max_gimbal_rate_rad_s
+    pr = min(max(cmd.pitch_rate_rad_s, -w), w)
+    yr = min(max(cmd.yaw_rate_rad_s, -w), w)
+    if (pr, yr) != (cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s):
+        reasons.append("gimbal_rate")
+    out = replace(cmd, pitch_rad=pitch, yaw_rad=math.remainder(cmd.yaw_rad, 2.0 * math.pi),
+                  pitch_rate_rad_s=pr, yaw_rate_rad_s=yr)  # fmt: skip
+    return out, tuple(reasons)
+
+
+def clamp_lens_setpoint(
+    cmd: LensSetpoint, lens: LensLimits
+) -> tuple[LensSetpoint | None, tuple[str, ...]]:
+    values = (cmd.focal_length_mm, cmd.focus_distance_m, cmd.f_number, cmd.focal_rate_mm_s,
+              cmd.focus_rate_m_s, cmd.f_number_rate_1_s)  # fmt: skip
+    if not _finite(*values):
+        return None, ("non_finite",)
+    out = replace(
+        cmd,
+        focal_length_mm=lens.focal_length_mm.clamp(cmd.focal_length_mm),
+        focus_distance_m=lens.focus_distance_m.clamp(cmd.focus_distance_m),
+        f_number=lens.f_number.clamp(cmd.f_number),
+        focal_rate_mm_s=min(max(cmd.focal_rate_mm_s, -lens.focal_rate_mm_s), lens.focal_rate_mm_s),
+        focus_rate_m_s=min(max(cmd.focus_rate_m_s, -lens.focus_rate_m_s), lens.focus_rate_m_s),
+        f_number_rate_1_s=min(
+            max(cmd.f_number_rate_1_s, -lens.f_number_rate_1_s), lens.f_number_rate_1_s
+        ),
+    )
+    return out, (("lens_range",) if out != cmd else ())

@@ -1,0 +1,124 @@
+"""Plans to commands, and the independent clamp before every send."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
+from cinepilot.control.fallback import hold_plan
+from cinepilot.control.safety import (
+    clamp_gimbal_command,
+    clamp_lens_setpoint,
+    clamp_vehicle_setpoint,
+)
+from cinepilot.control.settings import LensLimits, SafetyLimits
+from cinepilot.core import model
+from cinepilot.core.geometry import camera_rotation
+
+LIMITS = SafetyLimits()
+HOME = np.zeros(3)
+
+
+def setpoint(p=(0.0, 0.0, -5.0), v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0), yaw=0.0):
+    return VehicleSetpoint(0.0, np.array(p, float), np.array(v, float), np.array(a, float), yaw)
+
+
+def test_non_finite_setpoints_are_refused():
+    for bad in (
+        setpoint(p=(math.nan, 0, -5)),
+        setpoint(v=(0, math.inf, 0)),
+        setpoint(yaw=math.nan),
+    ):
+        out, why = clamp_vehicle_setpoint(bad, LIMITS, HOME)
+        assert out is None and why == ("non_finite",)
+
+
+def test_min_distance_geofence_altitude_speed_acceleration():
+    target = np.array([0.0, 0.0, 0.0])
+    out, why = clamp_vehicle_setpoint(setpoint(p=(0.5, 0.0, -1.5)), LIMITS, HOME, [target])
+    assert out is not None and "min_target_distance" in why
+    assert np.linalg.norm(out.position_ned_m - target) >= LIMITS.min_target_distance_m - 1e-9
+    out, why = clamp_vehicle_setpoint(setpoint(p=(100.0, 0.0, -5.0)), LIMITS, HOME)
+    assert "geofence" in why and np.hypot(*out.position_ned_m[:2]) <= LIMITS.geofence_radius_m
+    out, why = clamp_vehicle_setpoint(setpoint(p=(0.0, 0.0, -100.0)), LIMITS, HOME)
+    assert "altitude" in why and -out.position_ned_m[2] == pytest.approx(LIMITS.altitude_m.high)
+    out, why = clamp_vehicle_setpoint(setpoint(p=(0.0, 0.0, 0.0)), LIMITS, HOME)
+    assert "altitude" in why and -out.position_ned_m[2] == pytest.approx(LIMITS.altitude_m.low)
+    out, why = clamp_vehicle_setpoint(setpoint(v=(10.0, 10.0, 0.0), a=(9.0, 0, 0)), LIMITS, HOME)
+    assert {"speed", "acceleration"} <= set(why)
+    assert np.linalg.norm(out.velocity_ned_m_s) == pytest.approx(LIMITS.max_speed_m_s)
+    assert out.acceleration_ned_m_s2[0] == LIMITS.max_acceleration_m_s2
+
+
+finite = st.floats(-1e6, 1e6)
+
+
+@given(st.tuples(finite, finite, finite), st.tuples(finite, finite, finite),
+       st.tuples(finite, finite, finite), finite)  # fmt: skip
+def test_whatever_goes_in_what_comes_out_is_within_limits(p, v, a, yaw):
+    target = np.array([3.0, 4.0, 0.0])
+    out, _ = clamp_vehicle_setpoint(setpoint(p, v, a, yaw), LIMITS, HOME, [target])
+    assert out is not None
+    pos = out.position_ned_m
+    assert np.all(np.isfinite(pos))
+    assert LIMITS.altitude_m.low - 1e-9 <= -pos[2] <= LIMITS.altitude_m.high + 1e-9
+    assert np.hypot(pos[0], pos[1]) <= LIMITS.geofence_radius_m + 1e-9
+    assert np.linalg.norm(out.velocity_ned_m_s) <= LIMITS.max_speed_m_s + 1e-9
+    assert np.all(np.abs(out.acceleration_ned_m_s2) <= LIMITS.max_acceleration_m_s2)
+    assert -math.pi <= out.yaw_rad <= math.pi
+
+
+def test_gimbal_and_lens_clamps():
+    out, why = clamp_gimbal_command(GimbalCommand(0.0, -3.0, 0.0, 5.0, -5.0), LIMITS)
+    assert out.pitch_rad == LIMITS.gimbal_pitch_rad.low and abs(out.pitch_rate_rad_s) <= 1.0
+    assert clamp_gimbal_command(GimbalCommand(0.0, math.nan, 0, 0, 0), LIMITS)[0] is None
+    lens = LensLimits()
+    out, why = clamp_lens_setpoint(LensSetpoint(0.0, 1000.0, 0.1, 50.0, 99.0, -99.0, 0.0), lens)
+    assert why == ("lens_range",)
+    assert out.focal_length_mm == lens.focal_length_mm.high
+    assert out.focus_distance_m == lens.focus_distance_m.low
+    assert out.f_number == lens.f_number.high
+    assert out.focal_rate_mm_s == lens.focal_rate_mm_s
+    assert clamp_lens_setpoint(LensSetpoint(0.0, math.inf, 1, 1, 0, 0, 0), lens)[0] is None
+
+
+def state(p, v=(0.0, 0.0, 0.0)):
+    return model.DroneState(np.array(p, float), np.array(v, float), camera_rotation(0, 0, 0),
+                            35.0, 5.0, 4.0).to_vector()  # fmt: skip
+
+
+def test_follower_blends_re_plans_without_steps():
+    first = hold_plan(state((0, 0, -5), (2.0, 0, 0)), 0.0, 0.3, 5, 3.0)
+    # The re-plan starts from a measured state away from where the first plan is.
+    second = hold_plan(state((0.4 + 0.6, 0, -5), (2.0, 0, 0)), 0.3, 0.3, 5, 3.0)
+    f = PlanFollower(blend_s=0.3)
+    f.update(first, 0.0)
+    before = f.vehicle_setpoint(0.3 - 1e-6).position_ned_m
+    f.update(second, 0.3)
+    after = f.vehicle_setpoint(0.3).position_ned_m
+    assert np.allclose(before, after, atol=1e-4)
+    later = f.vehicle_setpoint(0.6 + 1e-6).position_ned_m
+    assert np.allclose(later, second.sample(0.6 + 1e-6)[0][model.P], atol=1e-6)
+    # Sampled finely, the stream moves no faster than the plans' 2 m/s plus the blend's
+    # catch-up of their disagreement (smoothstep: at most 1.5 x gap / 0.3 s).
+    gap = float(np.linalg.norm(second.states[0][model.P] - first.sample(0.3)[0][model.P]))
+    ts = np.linspace(0.0, 1.2, 241)
+    f2 = PlanFollower(blend_s=0.3)
+    f2.update(first, 0.0)
+    pts = []
+    for t in ts:
+        if t >= 0.3 and f2.plan is first:
+            f2.update(second, 0.3)
+        pts.append(f2.vehicle_setpoint(t).position_ned_m)
+    steps = np.linalg.norm(np.diff(np.array(pts), axis=0), axis=1)
+    assert steps.max() <= (2.0 + 1.5 * gap / 0.3 + 0.1) * (ts[1] - ts[0])
+
+
+def test_follower_needs_a_plan():
+    with pytest.raises(LookupError):
+        PlanFollower().vehicle_setpoint(0.0)
