@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "dof": ("cinepilot.tools.dof", "depth-of-field calculator (thin lens)"),
     "bench": ("cinepilot.tools.bench", "solve-time benchmark of the MPC, fatrop vs Ipopt"),
     "check": ("cinepilot.config.check", "validate a config and print the resolved timeline"),
+    "evaluate": ("cinepilot.tools.evaluate", "the paper's sequences, CineMPC vs baseline, offline"),
 }
 
 

@@ -127,6 +127,8 @@ class TargetValues:
     distance_weight: float = 0.0
     rotation_rad: tuple[float, float, float] | None = None
     rotation_weight: float = 0.0
+    #: 1 when the yaw keeps the camera's side (resolved to the bearing), blended in [0, 1].
+    keep_side: float = 0.0
 
     def point(self, name: str) -> PointValue | None:
         for p in self.points:
@@ -233,6 +235,7 @@ def _target_values(
         distance_weight=shot.distance_weight if shot.distance_m is not None else 0.0,
         rotation_rad=rotation,
         rotation_weight=shot.rotation_weight if rotation is not None else 0.0,
+        keep_side=1.0 if rotation is not None and shot.relative_yaw_rad is None else 0.0,
     )
 
 
@@ -324,6 +327,7 @@ def _blend_target(
         distance_weight=_lerp(a.distance_weight, b.distance_weight, wa),
         rotation_rad=_blend_rotation(a.rotation_rad, b.rotation_rad, va),
         rotation_weight=_lerp(a.rotation_weight, b.rotation_weight, wa),
+        keep_side=_lerp(a.keep_side, b.keep_side, va),
     )
 
 
@@ -364,16 +368,37 @@ def _desired_rotation(heading_rad: float, rotation_rad: tuple[float, float, floa
     return np.asarray(camera_rotation(roll, pitch, heading_rad + yaw), dtype=float)
 
 
+def _framing_yaw_offset_rad(
+    tv: TargetValues, camera: CameraModel, focal_length_mm: float | None
+) -> float:
+    """Yaw by which the camera looks past a target so that it sits at its desired column.
+
+    Without it, a "keep your side" rotation objective (the camera looking straight at the
+    target) fights a rule-of-thirds composition of the same target.
+    """
+    if focal_length_mm is None or not tv.points:
+        return 0.0
+    weights = [pv.weight for pv in tv.points]
+    if sum(weights) <= 0.0:
+        return 0.0
+    u = sum(pv.weight * pv.x for pv in tv.points) / sum(weights) * camera.width_px
+    fx = camera.pixels_per_mm * focal_length_mm
+    return math.atan((u - camera.principal_point_px[0]) / fx)
+
+
 def to_step_reference(
     values: ShotValues,
     scene: Sequence[TargetAtStep],
     camera_ned_m: ArrayLike,
     camera: CameraModel,
+    focal_length_mm: float | None = None,
 ) -> StepReference:
     """Convert resolved values to the MPC's step reference (pixels, rotation matrices).
 
     Every target of the scene gets a :class:`TargetReference` (the MPC keeps its minimum
-    distance to all of them); image points with zero weight are left out.
+    distance to all of them); image points with zero weight are left out. With the lens's
+    ``focal_length_mm``, a target whose side is kept (no yaw given) is looked at past its
+    desired column, so the rotation and composition objectives agree.
     """
     cam = np.asarray(camera_ned_m, dtype=float).reshape(3)
     targets: list[TargetReference] = []
@@ -381,6 +406,9 @@ def to_step_reference(
     for state in scene:
         tv = values.target(state.target_id) or TargetValues(state.target_id)
         rotation = tv.rotation_rad or (_bearing_relative_yaw(cam, state), 0.0, 0.0)
+        if tv.keep_side > 0.0:
+            offset = tv.keep_side * _framing_yaw_offset_rad(tv, camera, focal_length_mm)
+            rotation = (float(wrap_angle(rotation[0] - offset)), rotation[1], rotation[2])
         targets.append(
             TargetReference(
                 target_id=state.target_id,
@@ -469,6 +497,7 @@ def horizon_reference(
     camera_position_ned_m: ArrayLike,
     camera: CameraModel,
     predicted_camera_positions_ned_m: ArrayLike | None = None,
+    focal_length_mm: float | None = None,
 ) -> HorizonReference:
     """What the MPC should achieve at each step x_1 .. x_N of its horizon.
 
@@ -477,7 +506,9 @@ def horizon_reference(
     step times. Distances in focus references are measured from the camera: from
     ``predicted_camera_positions_ned_m[k]`` (N x 3, NED, m) when given (e.g. the previous
     plan), else from the current ``camera_position_ned_m``. Targets without a prediction
-    get no references at that step (a focus that needs one is switched off).
+    get no references at that step (a focus that needs one is switched off). The lens's
+    ``focal_length_mm``, when given, lets a side-keeping rotation objective agree with the
+    target's desired column (see :func:`to_step_reference`).
     """
     times = np.asarray(step_times_s, dtype=float).reshape(-1)
     if times.size == 0 or not np.all(np.isfinite(times)):
@@ -511,6 +542,6 @@ def horizon_reference(
     for k in range(n):
         scene = scene_at_step(script, used, k)
         values = shot_values_at(script, float(times[k] - script_start_s), scene, cameras[k])
-        steps.append(to_step_reference(values, scene, cameras[k], camera))
+        steps.append(to_step_reference(values, scene, cameras[k], camera, focal_length_mm))
     shot_name = script.phase_at(float(times[0] - script_start_s)).current.name
     return HorizonReference(steps=tuple(steps), shot_name=shot_name)
