@@ -1,0 +1,1 @@
+"""The asyncio service: engagement state machine, MPC tick, streamers, health."""
