@@ -1,0 +1,766 @@
+"""The pymavlink backend of :class:`VehicleLink` (the default), for ArduPilot and PX4.
+
+The connection's file descriptor is read with ``loop.add_reader`` and drained until
+empty on every wake-up, so the loop never blocks and a command's ack is seen within a
+fraction of a millisecond (polling ``recv_match`` would add the poll period). All writes
+happen on the loop thread: pymavlink's sequence counter is not locked.
+
+Acks are matched to commands with one future per (command id, target component); a
+command waits on a per-key lock first, because COMMAND_ACK carries only the command id
+and two concurrent identical commands could not be told apart.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from cinepilot.adapters.vehicle import (
+    ARDUPILOT_GUIDED_MODE,
+    ARDUPILOT_LAND_MODE,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    PX4_MAIN_AUTO,
+    PX4_MAIN_OFFBOARD,
+    PX4_SUB_AUTO_LAND,
+    AttitudeEuler,
+    AutopilotFlavour,
+    CameraInformation,
+    CameraResult,
+    CameraSettings,
+    Clock,
+    CommandParamsError,
+    CommandResult,
+    CommandTimeoutError,
+    GeoPoint,
+    GimbalAttitude,
+    GimbalManagerInformation,
+    GimbalManagerStatus,
+    GlobalPosition,
+    LandedState,
+    LinkClosedError,
+    LinkCounters,
+    LinkSettings,
+    LocalPositionNed,
+    MissingTelemetryError,
+    NonFiniteValueError,
+    VehicleLink,
+    VehicleTelemetry,
+    check_gimbal_command,
+    check_lens,
+    check_setpoint,
+    decode_flight_mode,
+    euler_from_quaternion,
+    gimbal_rate_command,
+    load_signing_key,
+    require_finite,
+    wrap_pi,
+)
+from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
+
+# One wake-up reads at most this many messages, so a flood cannot starve the loop.
+_MAX_MESSAGES_PER_WAKEUP = 1000
+
+_SETPOINT_MASK = mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+_GIMBAL_EARTH_YAW = mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK | mav.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
+# Unsigned messages accepted even with signing required: radios cannot sign their status.
+_UNSIGNED_ALWAYS_OK = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+def command_name(command_id: int) -> str:
+    entry = mav.enums["MAV_CMD"].get(command_id)
+    return entry.name if entry is not None else f"MAV_CMD_{command_id}"
+
+
+def _text(value: Any) -> str:
+    raw = value if isinstance(value, (bytes, bytearray)) else bytes(int(v) for v in value)
+    return bytes(raw).split(b"\0", 1)[0].decode("utf-8", errors="replace")
+
+
+class MavlinkLink(VehicleLink):
+    """:class:`VehicleLink` over pymavlink (serial, UDP or TCP connection strings)."""
+
+    def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
+        super().__init__(settings, clock)
+        # Read the key now: a bad key file must fail before anything is sent.
+        self._signing_key = (
+            load_signing_key(settings.signing_key_file)
+            if settings.signing_key_file is not None
+            else None
+        )
+        self._conn: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._fd: int | None = None
+        self._closed = False
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._stream_task: asyncio.Task[None] | None = None
+        self._watchdog: asyncio.TimerHandle | None = None
+        self._alive = False
+        self._pending: dict[tuple[int, int], asyncio.Future[Any]] = {}
+        self._in_progress: set[tuple[int, int]] = set()
+        self._locks: dict[tuple[int, int], asyncio.Lock] = {}
+        self._counts: dict[str, int] = {f.name: 0 for f in dataclasses.fields(LinkCounters)}
+        self._t = VehicleTelemetry(now_s=clock())
+        self._start_s = clock()
+        self._stream_results: dict[tuple[int, int], CommandResult | None] = {}
+
+    # ----------------------------------------------------------------- lifecycle
+    async def start(self) -> None:
+        if self._conn is not None or self._closed:
+            raise LinkClosedError("link already started or closed; make a new one")
+        s = self.settings
+        self._loop = asyncio.get_running_loop()
+        conn = mavutil.mavlink_connection(
+            s.connection, source_system=s.own_system, source_component=s.source_component
+        )
+        # Our own MAVLink 2 encoder, whatever dialect and version mavutil picked from the
+        # environment: v1 framing cannot carry message ids > 255 (gimbal, camera). With
+        # first_byte cleared mavutil never swaps the encoder behind our back.
+        conn.mav = mav.MAVLink(conn, srcSystem=s.own_system, srcComponent=s.source_component)
+        conn.mav.robust_parsing = True
+        conn.WIRE_PROTOCOL_VERSION = "2.0"
+        conn.first_byte = False
+        if self._signing_key is not None:
+            allow: Callable[[Any, int], bool] = (
+                (lambda _mav, _msgid: True)
+                if s.signing_allow_unsigned
+                else (lambda _mav, msgid: msgid in _UNSIGNED_ALWAYS_OK)
+            )
+            conn.setup_signing(self._signing_key, sign_outgoing=True, allow_unsigned_callback=allow)
+        fd = getattr(conn, "fd", None)
+        if fd is None:
+            conn.close()
+            raise LinkClosedError(f"connection {s.connection!r} has no file descriptor to watch")
+        self._conn = conn
+        self._fd = int(fd)
+        self._loop.add_reader(self._fd, self._on_readable)
+        self._spawn(self._heartbeat_loop(), "heartbeat")
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+        if self._loop is not None and self._fd is not None:
+            self._loop.remove_reader(self._fd)
+        tasks = list(self._tasks)
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        for future in self._pending.values():
+            if not future.done():
+                future.set_exception(LinkClosedError("link closed while waiting for an ack"))
+        if self._conn is not None:
+            self._conn.close()
+        self._notify()
+
+    def _spawn(self, coro: Any, name: str) -> asyncio.Task[None]:
+        assert self._loop is not None
+        task: asyncio.Task[None] = self._loop.create_task(coro, name=f"mavlink-link-{name}")
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
+
+    def _require_conn(self) -> Any:
+        if self._conn is None or self._closed:
+            raise LinkClosedError("vehicle link is not open")
+        return self._conn
+
+    def _bump(self, name: str, by: int = 1) -> None:
+        self._counts[name] += by
+
+    # ----------------------------------------------------------------- telemetry
+    @property
+    def telemetry(self) -> VehicleTelemetry:
+        return dataclasses.replace(self._t, now_s=self._clock())
+
+    @property
+    def counters(self) -> LinkCounters:
+        return LinkCounters(**self._counts)
+
+    @property
+    def stream_results(self) -> dict[tuple[int, int], CommandResult | None]:
+        """Ack of each stream request by (command id, message id); None: no ack."""
+        return dict(self._stream_results)
+
+    @property
+    def _flavour(self) -> AutopilotFlavour:
+        return self._t.autopilot or self.settings.autopilot
+
+    def _on_readable(self) -> None:
+        conn = self._conn
+        if conn is None:
+            return
+        changed = False
+        for _ in range(_MAX_MESSAGES_PER_WAKEUP):
+            before = conn.mav.buf_len()
+            try:
+                msg = conn.recv_msg()
+            except OSError:
+                break  # a transient socket error: the next readable event retries
+            except mav.MAVError:
+                continue  # a corrupt packet; robust parsing normally absorbs these
+            if msg is None:
+                if conn.mav.buf_len() == before:
+                    break
+                continue
+            if self._handle(msg):
+                changed = True
+        if changed:
+            self._notify()
+
+    def _handle(self, msg: Any) -> bool:
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or msg.get_srcSystem() != self.settings.target_system:
+            return False
+        self._bump("messages_received")
+        handler = self._handlers.get(kind)
+        if handler is None:
+            return False
+        now = self._clock()
+        handler(self, msg, now)
+        return True
+
+    def _set(self, **changes: Any) -> None:
+        self._t = dataclasses.replace(self._t, **changes)
+
+    def _on_heartbeat(self, msg: Any, now: float) -> None:
+        comp = msg.get_srcComponent()
+        if comp not in self._t.components:
+            self._set(components=self._t.components | {comp})
+        if comp != self.settings.target_component or msg.type == mav.MAV_TYPE_GCS:
+            return
+        autopilot = {
+            mav.MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotFlavour.ARDUPILOT,
+            mav.MAV_AUTOPILOT_PX4: AutopilotFlavour.PX4,
+        }.get(msg.autopilot, self.settings.autopilot)
+        custom = int(msg.custom_mode)
+        self._set(
+            heartbeat_s=now,
+            autopilot=autopilot,
+            custom_mode=custom,
+            flight_mode=decode_flight_mode(autopilot, custom),
+            armed=bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
+        )
+        assert self._loop is not None
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+        self._watchdog = self._loop.call_later(
+            self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
+        )
+        if not self._alive:
+            # First contact or the link is back: the autopilot may have rebooted and
+            # forgotten our stream rates, so ask again.
+            self._alive = True
+            if self._stream_task is not None:
+                self._stream_task.cancel()
+            self._stream_task = self._spawn(self._request_streams(), "streams")
+
+    def _on_heartbeat_timeout(self) -> None:
+        self._watchdog = None
+        if self._alive:
+            self._alive = False
+            self._bump("link_losses")
+            self._notify()  # waiters see link_alive turn false without polling
+
+    def _on_local_position(self, msg: Any, now: float) -> None:
+        self._set(
+            local_position=LocalPositionNed(
+                received_s=now,
+                position_ned_m=(float(msg.x), float(msg.y), float(msg.z)),
+                velocity_ned_m_s=(float(msg.vx), float(msg.vy), float(msg.vz)),
+            )
+        )
+
+    def _on_attitude(self, msg: Any, now: float) -> None:
+        self._set(
+            attitude=AttitudeEuler(
+                received_s=now,
+                roll_rad=float(msg.roll),
+                pitch_rad=float(msg.pitch),
+                yaw_rad=float(msg.yaw),
+                yaw_rate_rad_s=float(msg.yawspeed),
+            )
+        )
+
+    def _on_attitude_quaternion(self, msg: Any, now: float) -> None:
+        q = (msg.q1, msg.q2, msg.q3, msg.q4)
+        if not all(math.isfinite(v) for v in q):
+            return
+        roll, pitch, yaw = euler_from_quaternion(q)
+        self._set(
+            attitude=AttitudeEuler(
+                received_s=now,
+                roll_rad=roll,
+                pitch_rad=pitch,
+                yaw_rad=yaw,
+                yaw_rate_rad_s=float(msg.yawspeed),
+            )
+        )
+
+    def _on_global_position(self, msg: Any, now: float) -> None:
+        self._set(
+            global_position=GlobalPosition(
+                received_s=now,
+                latitude_deg=msg.lat * 1e-7,
+                longitude_deg=msg.lon * 1e-7,
+                altitude_amsl_m=msg.alt * 1e-3,
+                relative_altitude_m=msg.relative_alt * 1e-3,
+                heading_rad=None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0),
+            )
+        )
+
+    def _on_home(self, msg: Any, now: float) -> None:
+        self._set(
+            home=GeoPoint(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        )
+
+    def _on_origin(self, msg: Any, now: float) -> None:
+        self._set(
+            origin=GeoPoint(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        )
+
+    def _on_ext_state(self, msg: Any, now: float) -> None:
+        try:
+            landed = LandedState(int(msg.landed_state))
+        except ValueError:
+            landed = LandedState.UNDEFINED
+        self._set(landed_state=landed)
+
+    def _on_gimbal_device(self, msg: Any, now: float) -> None:
+        comp = msg.get_srcComponent()
+        device = int(msg.gimbal_device_id) or comp  # 0: the sender is the device itself
+        info = self._t.gimbal_manager
+        if info is not None and info.gimbal_device_id not in (0, device):
+            return  # another gimbal than the one the manager reports
+        q = list(msg.q)
+        if not all(math.isfinite(v) for v in q):
+            return
+        roll, pitch, yaw = euler_from_quaternion(q)
+        flags = int(msg.flags)
+        if flags & mav.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
+            earth = True
+        elif flags & mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
+            earth = False
+        else:
+            # Devices older than the frame flags: yaw lock means an earth-frame yaw.
+            earth = bool(flags & mav.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+        vehicle_yaw = self._t.attitude.yaw_rad if self._t.attitude is not None else None
+        if earth:
+            yaw_earth: float | None = yaw
+            yaw_body = None if vehicle_yaw is None else wrap_pi(yaw - vehicle_yaw)
+        else:
+            yaw_body = yaw
+            yaw_earth = None if vehicle_yaw is None else wrap_pi(yaw + vehicle_yaw)
+        self._set(
+            gimbal=GimbalAttitude(
+                received_s=now,
+                gimbal_device_id=device,
+                roll_rad=roll,
+                pitch_rad=pitch,
+                yaw_earth_rad=yaw_earth,
+                yaw_body_rad=yaw_body,
+                yaw_in_earth_frame=earth,
+                flags=flags,
+            )
+        )
+
+    def _on_gimbal_manager_info(self, msg: Any, now: float) -> None:
+        self._set(
+            gimbal_manager=GimbalManagerInformation(
+                received_s=now,
+                gimbal_device_id=int(msg.gimbal_device_id),
+                cap_flags=int(msg.cap_flags),
+                pitch_min_rad=float(msg.pitch_min),
+                pitch_max_rad=float(msg.pitch_max),
+                yaw_min_rad=float(msg.yaw_min),
+                yaw_max_rad=float(msg.yaw_max),
+            )
+        )
+
+    def _on_gimbal_manager_status(self, msg: Any, now: float) -> None:
+        self._set(
+            gimbal_status=GimbalManagerStatus(
+                received_s=now,
+                gimbal_device_id=int(msg.gimbal_device_id),
+                primary_control=(int(msg.primary_control_sysid), int(msg.primary_control_compid)),
+                secondary_control=(
+                    int(msg.secondary_control_sysid),
+                    int(msg.secondary_control_compid),
+                ),
+                flags=int(msg.flags),
+            )
+        )
+
+    def _on_camera_info(self, msg: Any, now: float) -> None:
+        self._set(
+            camera=CameraInformation(
+                received_s=now,
+                component_id=msg.get_srcComponent(),
+                vendor_name=_text(msg.vendor_name),
+                model_name=_text(msg.model_name),
+                focal_length_mm=float(msg.focal_length),
+                sensor_width_mm=float(msg.sensor_size_h),
+                sensor_height_mm=float(msg.sensor_size_v),
+                resolution_px=(int(msg.resolution_h), int(msg.resolution_v)),
+                flags=int(msg.flags),
+            )
+        )
+
+    def _on_camera_settings(self, msg: Any, now: float) -> None:
+        self._set(
+            camera_settings=CameraSettings(
+                received_s=now,
+                component_id=msg.get_srcComponent(),
+                zoom_level_percent=float(msg.zoomLevel),
+                focus_level_percent=float(msg.focusLevel),
+            )
+        )
+
+    def _on_status_text(self, msg: Any, now: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else _text(msg.text)
+        self._set(last_status_text=text)
+
+    def _on_ack(self, msg: Any, now: float) -> None:
+        s = self.settings
+        if int(msg.target_system) not in (0, s.own_system) or int(msg.target_component) not in (
+            0,
+            s.source_component,
+        ):
+            return  # an ack for another client on the same link
+        self._bump("acks_received")
+        cmd, comp = int(msg.command), msg.get_srcComponent()
+        key = (cmd, comp) if (cmd, comp) in self._pending else (cmd, 0)
+        future = self._pending.get(key)
+        if int(msg.result) == MAV_RESULT_IN_PROGRESS:
+            self._in_progress.add(key)  # alive and working: keep waiting, do not resend
+            return
+        if future is not None and not future.done():
+            future.set_result(msg)
+
+    _handlers: ClassVar[dict[str, Callable[[MavlinkLink, Any, float], None]]] = {
+        "HEARTBEAT": _on_heartbeat,
+        "LOCAL_POSITION_NED": _on_local_position,
+        "ATTITUDE": _on_attitude,
+        "ATTITUDE_QUATERNION": _on_attitude_quaternion,
+        "GLOBAL_POSITION_INT": _on_global_position,
+        "HOME_POSITION": _on_home,
+        "GPS_GLOBAL_ORIGIN": _on_origin,
+        "EXTENDED_SYS_STATE": _on_ext_state,
+        "GIMBAL_DEVICE_ATTITUDE_STATUS": _on_gimbal_device,
+        "GIMBAL_MANAGER_INFORMATION": _on_gimbal_manager_info,
+        "GIMBAL_MANAGER_STATUS": _on_gimbal_manager_status,
+        "CAMERA_INFORMATION": _on_camera_info,
+        "CAMERA_SETTINGS": _on_camera_settings,
+        "STATUSTEXT": _on_status_text,
+        "COMMAND_ACK": _on_ack,
+    }
+
+    # ----------------------------------------------------------------- streams
+    async def _request_streams(self) -> None:
+        s = self.settings
+        fast_us = 1e6 / s.fast_stream_rate_hz
+        slow_us = 1e6 / s.slow_stream_rate_hz
+        ap, cam, gim = s.target_component, s.camera_component, s.gimbal_component
+        # (command, message id, interval, components to try in order). ArduPilot sends
+        # the gimbal status from the autopilot, a MAVLink gimbal from its own component.
+        interval = mav.MAV_CMD_SET_MESSAGE_INTERVAL
+        once = mav.MAV_CMD_REQUEST_MESSAGE
+        requests: list[tuple[int, int, float, tuple[int, ...]]] = [
+            (interval, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, fast_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_ATTITUDE, fast_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS, fast_us, (ap, gim)),
+            (interval, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, slow_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, slow_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS, slow_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_HOME_POSITION, slow_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_CAMERA_SETTINGS, slow_us, (cam,)),
+            (once, mav.MAVLINK_MSG_ID_HOME_POSITION, 0.0, (ap,)),
+            (once, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0.0, (ap,)),
+            (once, mav.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION, 0.0, (ap,)),
+            (once, mav.MAVLINK_MSG_ID_CAMERA_INFORMATION, 0.0, (cam,)),
+        ]
+
+        async def one(cmd: int, msgid: int, value: float, comps: tuple[int, ...]) -> None:
+            result: CommandResult | None = None
+            for comp in comps:
+                self._bump("stream_requests")
+                try:
+                    result = await self._command(cmd, (msgid, value), comp, retries=1)
+                except CommandTimeoutError:
+                    continue  # absent component (no camera): not an error for the link
+                if result.accepted:
+                    break
+            self._stream_results[(cmd, msgid)] = result
+
+        # Different commands may run concurrently; identical keys serialise on their lock.
+        await asyncio.gather(*(one(*r) for r in requests))
+
+    # ---------------------------------------------------------------- commands
+    async def command(
+        self,
+        command_id: int,
+        params: Sequence[float] = (),
+        target_component: int | None = None,
+    ) -> CommandResult:
+        comp = self.settings.target_component if target_component is None else target_component
+        return await self._command(command_id, params, comp, self.settings.command_retries)
+
+    async def _command(
+        self,
+        command_id: int,
+        params: Sequence[float],
+        component: int,
+        retries: int,
+        global_frame: int | None = None,
+    ) -> CommandResult:
+        """Send and wait for the final ack. With ``global_frame`` the command goes as
+        COMMAND_INT, params 5/6 being latitude/longitude in degrees (float32 params of
+        COMMAND_LONG would round them to ~0.5 m)."""
+        conn = self._require_conn()
+        assert self._loop is not None
+        name = command_name(command_id)
+        p = [float(v) for v in params]
+        if len(p) > 7:
+            raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
+        p += [0.0] * (7 - len(p))
+        try:
+            require_finite(name, params=p)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        key = (command_id, component)
+        lock = self._locks.setdefault(key, asyncio.Lock())
+        timeout_s = self.settings.command_timeout_s
+        async with lock:
+            future: asyncio.Future[Any] = self._loop.create_future()
+            self._pending[key] = future
+            self._in_progress.discard(key)
+            try:
+                attempt = 0
+                while attempt <= retries:
+                    if key not in self._in_progress:
+                        self._send_command(conn, command_id, component, attempt, p, global_frame)
+                        self._bump("commands_sent")
+                        attempt += 1
+                    self._in_progress.discard(key)
+                    try:
+                        ack = await asyncio.wait_for(asyncio.shield(future), timeout_s)
+                    except asyncio.TimeoutError:
+                        continue
+                    result = CommandResult(
+                        command=command_id,
+                        command_name=name,
+                        result_code=int(ack.result),
+                        accepted=int(ack.result) == MAV_RESULT_ACCEPTED,
+                        target_component=component,
+                        params=tuple(p),
+                        progress=int(ack.progress),
+                    )
+                    self._set(last_ack=result)
+                    return result
+            finally:
+                self._pending.pop(key, None)
+                self._in_progress.discard(key)
+                if not future.done():
+                    future.cancel()
+        self._bump("command_timeouts")
+        raise CommandTimeoutError(
+            f"{name}{tuple(p)} to {self.settings.target_system}/{component}: no COMMAND_ACK "
+            f"after {retries + 1} attempts of {timeout_s} s"
+        )
+
+    def _send_command(
+        self,
+        conn: Any,
+        command_id: int,
+        component: int,
+        attempt: int,
+        p: list[float],
+        global_frame: int | None,
+    ) -> None:
+        target = self.settings.target_system
+        if global_frame is None:
+            conn.mav.command_long_send(target, component, command_id, min(attempt, 255), *p)
+            return
+        conn.mav.command_int_send(
+            target,
+            component,
+            global_frame,
+            command_id,
+            0,
+            0,
+            *p[:4],
+            round(p[4] * 1e7),
+            round(p[5] * 1e7),
+            p[6],
+        )
+
+    # ------------------------------------------------------------ domain verbs
+    def _time_boot_ms(self) -> int:
+        return int((self._clock() - self._start_s) * 1000.0) & 0xFFFFFFFF
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            await self.send_heartbeat()
+            await asyncio.sleep(self.settings.heartbeat_period_s)
+
+    async def send_heartbeat(self) -> None:
+        conn = self._require_conn()
+        conn.mav.heartbeat_send(
+            mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE
+        )
+        self._bump("heartbeats_sent")
+
+    async def send_setpoint(self, setpoint: VehicleSetpoint, include_yaw: bool = True) -> None:
+        conn = self._require_conn()
+        try:
+            pos, vel, acc, yaw = check_setpoint(setpoint)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        mask = _SETPOINT_MASK | (0 if include_yaw else mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+        conn.mav.set_position_target_local_ned_send(
+            self._time_boot_ms(),
+            self.settings.target_system,
+            self.settings.target_component,
+            mav.MAV_FRAME_LOCAL_NED,
+            mask,
+            *pos,
+            *vel,
+            *acc,
+            yaw if include_yaw else 0.0,
+            0.0,
+        )
+        self._bump("setpoints_sent")
+
+    def _gimbal_device_id(self) -> int:
+        info = self._t.gimbal_manager
+        return info.gimbal_device_id if info is not None else 0
+
+    async def take_gimbal_control(self) -> CommandResult:
+        s = self.settings
+        self._bump("gimbal_commands_sent")
+        params = (s.own_system, s.source_component, -1, -1, 0, 0, self._gimbal_device_id())
+        return await self.command(mav.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, params)
+
+    async def release_gimbal_control(self) -> CommandResult:
+        # -3: "remove control if currently in control"; -1 leaves the secondary alone.
+        self._bump("gimbal_commands_sent")
+        params = (-3, -3, -1, -1, 0, 0, self._gimbal_device_id())
+        return await self.command(mav.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, params)
+
+    async def set_gimbal(self, command: GimbalCommand) -> None:
+        conn = self._require_conn()
+        try:
+            check_gimbal_command(command)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        s = self.settings
+        if self._flavour is AutopilotFlavour.ARDUPILOT:
+            # ArduPilot ignores angles and rates sent together and follows rates only with
+            # both angles NaN (the protocol's "unset", the one NaN this link ever sends);
+            # the angle goal then rides in the rate as a P-term on the measured attitude.
+            pitch_rate, yaw_rate = gimbal_rate_command(
+                command, self._t.gimbal, s.gimbal_rate_gain_1_s, s.gimbal_max_rate_rad_s
+            )
+            pitch, yaw = math.nan, math.nan
+        else:
+            pitch, yaw = command.pitch_rad, command.yaw_rad
+            pitch_rate, yaw_rate = command.pitch_rate_rad_s, command.yaw_rate_rad_s
+        conn.mav.gimbal_manager_set_pitchyaw_send(
+            s.target_system,
+            s.target_component,
+            _GIMBAL_EARTH_YAW,
+            self._gimbal_device_id(),
+            pitch,
+            yaw,
+            pitch_rate,
+            yaw_rate,
+        )
+        self._bump("gimbal_commands_sent")
+
+    async def set_camera_zoom_focus(
+        self, focal_length_mm: float, focus_distance_m: float
+    ) -> CameraResult:
+        self._require_conn()
+        try:
+            check_lens(focal_length_mm, focus_distance_m)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        cam = self.settings.camera_component
+        self._bump("camera_commands_sent", 2)
+        zoom, focus = await asyncio.gather(
+            self.command(
+                mav.MAV_CMD_SET_CAMERA_ZOOM, (mav.ZOOM_TYPE_FOCAL_LENGTH, focal_length_mm), cam
+            ),
+            self.command(
+                mav.MAV_CMD_SET_CAMERA_FOCUS, (mav.FOCUS_TYPE_METERS, focus_distance_m), cam
+            ),
+        )
+        return CameraResult(zoom=zoom, focus=focus)
+
+    async def arm(self) -> CommandResult:
+        self._require_flight_commands("arm")
+        return await self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+
+    async def disarm(self) -> CommandResult:
+        self._require_flight_commands("disarm")
+        return await self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
+
+    async def _set_mode(self, verb: str, ardupilot: int, px4: tuple[int, int]) -> CommandResult:
+        self._require_flight_commands(verb)
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self._flavour is AutopilotFlavour.ARDUPILOT:
+            return await self.command(mav.MAV_CMD_DO_SET_MODE, (base, ardupilot))
+        return await self.command(mav.MAV_CMD_DO_SET_MODE, (base, *px4))
+
+    async def set_guided_mode(self) -> CommandResult:
+        return await self._set_mode(
+            "set_guided_mode", ARDUPILOT_GUIDED_MODE, (PX4_MAIN_OFFBOARD, 0)
+        )
+
+    async def land(self) -> CommandResult:
+        # A mode change rather than NAV_LAND: it lands where the vehicle is, with no
+        # latitude/longitude parameters that would need NaN ("here") to mean that.
+        return await self._set_mode("land", ARDUPILOT_LAND_MODE, (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND))
+
+    async def takeoff(self, altitude_m: float) -> CommandResult:
+        self._require_flight_commands("takeoff")
+        require_finite("takeoff", altitude_m=altitude_m)
+        if self._flavour is AutopilotFlavour.ARDUPILOT:
+            # ArduPilot: param7 in metres above home; lat/lon/yaw ignored by copter.
+            return await self.command(mav.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m))
+        # PX4: param7 is AMSL, and lat/lon/yaw are used when finite, so give them the
+        # vehicle's own (NaN, PX4's "here", is never sent).
+        t = self._t
+        if t.home is None or t.global_position is None or t.attitude is None:
+            raise MissingTelemetryError(
+                f"takeoff({altitude_m}): PX4 needs home, global position and attitude first"
+            )
+        params = (
+            0.0,
+            0.0,
+            0.0,
+            math.degrees(t.attitude.yaw_rad),
+            t.global_position.latitude_deg,
+            t.global_position.longitude_deg,
+            t.home.altitude_amsl_m + altitude_m,
+        )
+        return await self._command(
+            mav.MAV_CMD_NAV_TAKEOFF,
+            params,
+            self.settings.target_component,
+            self.settings.command_retries,
+            global_frame=mav.MAV_FRAME_GLOBAL,
+        )

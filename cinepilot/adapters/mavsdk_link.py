@@ -1,0 +1,602 @@
+"""The MAVSDK backend of :class:`VehicleLink` (``mavsdk`` 4.x, ``mavsdk.asyncio``).
+
+MAVSDK's blocking calls run in its executor and its subscriptions arrive as async
+generators, so the loop never blocks; every subscription is a task of this link and its
+generator is closed in ``finally`` (which unsubscribes in the C++ core).
+
+What MAVSDK does differently from the pymavlink backend:
+
+- ``start()`` waits for the first autopilot (MAVSDK builds its plugins per system).
+- MAVSDK sends the component's HEARTBEAT itself; ``send_heartbeat`` only counts.
+- Offboard setpoints are repeated by MAVSDK at 20 Hz until ``offboard.stop()``, and
+  cannot leave yaw out (``include_yaw=False`` is refused).
+- MAVLink 2 signing is not exposed by the Python API: a key file is refused with
+  :class:`SigningNotSupportedError`.
+- The gimbal is commanded through ``GimbalAsync`` in STREAM mode, one message per call:
+  ArduPilot gets rates (P-term on the measured attitude), PX4 angles (MAVSDK's
+  ``set_angles`` carries no feed-forward rate).
+- Zoom to a focal length and focus in metres go as raw commands through MAVSDK's
+  ``MavlinkDirect`` (``CameraAsync.zoom_range`` is a percentage), as does ``command()``.
+- Camera information/settings and the GPS global origin are not read.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import math
+import time
+from collections.abc import AsyncGenerator, Callable, Sequence
+from typing import Any
+
+from cinepilot.adapters.vehicle import (
+    ARDUPILOT_GUIDED_MODE,
+    MAV_RESULT_ACCEPTED,
+    AttitudeEuler,
+    AutopilotFlavour,
+    BackendUnavailableError,
+    CameraResult,
+    Clock,
+    CommandParamsError,
+    CommandResult,
+    CommandTimeoutError,
+    GeoPoint,
+    GimbalAttitude,
+    GimbalManagerStatus,
+    GlobalPosition,
+    LandedState,
+    LinkClosedError,
+    LinkCounters,
+    LinkSettings,
+    LocalPositionNed,
+    NonFiniteValueError,
+    SigningNotSupportedError,
+    VehicleLink,
+    VehicleTelemetry,
+    check_gimbal_command,
+    check_lens,
+    check_setpoint,
+    decode_flight_mode,
+    gimbal_rate_command,
+    require_finite,
+    wrap_pi,
+)
+from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
+
+# MAVLink numbers used here (common.xml), to keep pymavlink out of this backend.
+_MAV_CMD_DO_SET_MODE = 176
+_MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
+_MAV_CMD_SET_CAMERA_ZOOM = 531
+_MAV_CMD_SET_CAMERA_FOCUS = 532
+_MAV_CMD_COMPONENT_ARM_DISARM = 400
+_MAV_CMD_NAV_TAKEOFF = 22
+_MAV_CMD_NAV_LAND = 21
+_ZOOM_TYPE_FOCAL_LENGTH = 3
+_FOCUS_TYPE_METERS = 3
+_MAV_MODE_FLAG_SAFETY_ARMED = 128
+_MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+_MAV_AUTOPILOT_PX4 = 12
+_MAV_RESULT_FAILED = 4
+_MAV_RESULT_DENIED = 2
+_COMMAND_NAMES = {
+    _MAV_CMD_DO_SET_MODE: "MAV_CMD_DO_SET_MODE",
+    _MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: "MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE",
+    _MAV_CMD_SET_CAMERA_ZOOM: "MAV_CMD_SET_CAMERA_ZOOM",
+    _MAV_CMD_SET_CAMERA_FOCUS: "MAV_CMD_SET_CAMERA_FOCUS",
+    _MAV_CMD_COMPONENT_ARM_DISARM: "MAV_CMD_COMPONENT_ARM_DISARM",
+    _MAV_CMD_NAV_TAKEOFF: "MAV_CMD_NAV_TAKEOFF",
+    _MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
+}
+
+
+def _command_name(command_id: int) -> str:
+    return _COMMAND_NAMES.get(command_id, f"MAV_CMD_{command_id}")
+
+
+class MavsdkLink(VehicleLink):
+    """:class:`VehicleLink` over MAVSDK; connection strings like ``udpin://127.0.0.1:P``."""
+
+    def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
+        super().__init__(settings, clock)
+        if settings.signing_key_file is not None:
+            raise SigningNotSupportedError(
+                "the MAVSDK backend cannot sign MAVLink 2 traffic; use backend 'pymavlink'"
+            )
+        self._mavsdk: Any = None
+        self._system: Any = None
+        self._plugins: dict[str, Any] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._closed = False
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._watchdog: asyncio.TimerHandle | None = None
+        self._alive = False
+        self._gimbal_id = 0
+        self._counts: dict[str, int] = {f.name: 0 for f in dataclasses.fields(LinkCounters)}
+        self._t = VehicleTelemetry(now_s=clock())
+
+    # ----------------------------------------------------------------- lifecycle
+    async def start(self, autopilot_timeout_s: float = 10.0) -> None:
+        """Connect and wait up to ``autopilot_timeout_s`` for the autopilot."""
+        if self._mavsdk is not None or self._closed:
+            raise LinkClosedError("link already started or closed; make a new one")
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.camera import CameraAsync
+        from mavsdk.asyncio.plugins.gimbal import GimbalAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+        from mavsdk.logging import log_subscribe
+
+        # MAVSDK prints coloured logs to stdout unless a subscriber claims them.
+        log_subscribe(lambda *_args: True)
+        s = self.settings
+        self._loop = asyncio.get_running_loop()
+        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        config.system_id = s.own_system
+        config.component_id = s.source_component
+        self._mavsdk = Mavsdk(config)
+        try:
+            await self._mavsdk.add_any_connection(s.connection)
+        except MavsdkError as exc:
+            raise BackendUnavailableError(f"MAVSDK connection {s.connection!r}: {exc}") from exc
+        system = await self._mavsdk.first_autopilot(timeout_s=autopilot_timeout_s)
+        if system is None:
+            raise BackendUnavailableError(
+                f"MAVSDK: no autopilot on {s.connection!r} within {autopilot_timeout_s} s"
+            )
+        self._system = system
+        self._plugins = {
+            "telemetry": TelemetryAsync(system),
+            "offboard": OffboardAsync(system),
+            "gimbal": GimbalAsync(system),
+            "camera": CameraAsync(system),
+            "action": ActionAsync(system),
+            "direct": MavlinkDirectAsync(system),
+        }
+        tel = self._plugins["telemetry"]
+        gim = self._plugins["gimbal"]
+        direct = self._plugins["direct"]
+        follow: list[tuple[str, AsyncGenerator[Any, None], Callable[[Any, float], None]]] = [
+            ("heartbeat", direct.subscribe_message("HEARTBEAT"), self._on_heartbeat),
+            ("posvel", tel.subscribe_position_velocity_ned(), self._on_position_velocity),
+            ("attitude", tel.subscribe_attitude_euler(), self._on_attitude),
+            ("position", tel.subscribe_position(), self._on_position),
+            ("home", tel.subscribe_home(), self._on_home),
+            ("landed", tel.subscribe_landed_state(), self._on_landed),
+            ("gimbals", gim.subscribe_gimbal_list(), self._on_gimbal_list),
+            ("gimbal", gim.subscribe_attitude(), self._on_gimbal_attitude),
+            ("gimbal-control", gim.subscribe_control_status(), self._on_gimbal_control),
+            ("acks", direct.subscribe_message("COMMAND_ACK"), self._on_ack),
+        ]
+        for name, stream, apply in follow:
+            self._spawn(self._follow(stream, apply), name)
+        self._spawn(self._request_rates(), "rates")
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+        tasks = list(self._tasks)
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        if self._mavsdk is not None:
+            # destroy() joins MAVSDK's threads: keep it off the loop thread.
+            await asyncio.to_thread(self._mavsdk.destroy)
+        self._notify()
+
+    def _spawn(self, coro: Any, name: str) -> None:
+        assert self._loop is not None
+        task: asyncio.Task[None] = self._loop.create_task(coro, name=f"mavsdk-link-{name}")
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _follow(
+        self, stream: AsyncGenerator[Any, None], apply: Callable[[Any, float], None]
+    ) -> None:
+        try:
+            async for item in stream:
+                apply(item, self._clock())
+                self._notify()
+        finally:
+            await stream.aclose()  # unsubscribes in MAVSDK
+
+    async def _request_rates(self) -> None:
+        from mavsdk.asyncio import MavsdkError
+
+        tel = self._plugins["telemetry"]
+        fast, slow = self.settings.fast_stream_rate_hz, self.settings.slow_stream_rate_hz
+        for request, rate in (
+            (tel.set_rate_position_velocity_ned, fast),
+            (tel.set_rate_attitude_euler, fast),
+            (tel.set_rate_position, slow),
+            (tel.set_rate_landed_state, slow),
+            (tel.set_rate_home, slow),
+        ):
+            self._bump("stream_requests")
+            try:
+                await request(rate)
+            except MavsdkError:
+                continue  # the default rate then; telemetry still flows
+
+    def _plugin(self, name: str) -> Any:
+        if self._system is None or self._closed:
+            raise LinkClosedError("vehicle link is not open")
+        return self._plugins[name]
+
+    def _bump(self, name: str, by: int = 1) -> None:
+        self._counts[name] += by
+
+    def _set(self, **changes: Any) -> None:
+        self._t = dataclasses.replace(self._t, **changes)
+
+    # ----------------------------------------------------------------- telemetry
+    @property
+    def telemetry(self) -> VehicleTelemetry:
+        return dataclasses.replace(self._t, now_s=self._clock())
+
+    @property
+    def counters(self) -> LinkCounters:
+        return LinkCounters(**self._counts)
+
+    @property
+    def _flavour(self) -> AutopilotFlavour:
+        return self._t.autopilot or self.settings.autopilot
+
+    def _on_heartbeat(self, msg: Any, now: float) -> None:
+        s = self.settings
+        self._bump("messages_received")
+        if msg.system_id != s.target_system:
+            return
+        if msg.component_id not in self._t.components:
+            self._set(components=self._t.components | {int(msg.component_id)})
+        if msg.component_id != s.target_component:
+            return
+        fields = json.loads(msg.fields_json)
+        autopilot = {
+            _MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotFlavour.ARDUPILOT,
+            _MAV_AUTOPILOT_PX4: AutopilotFlavour.PX4,
+        }.get(int(fields["autopilot"]), s.autopilot)
+        custom = int(fields["custom_mode"])
+        self._set(
+            heartbeat_s=now,
+            autopilot=autopilot,
+            custom_mode=custom,
+            flight_mode=decode_flight_mode(autopilot, custom),
+            armed=bool(int(fields["base_mode"]) & _MAV_MODE_FLAG_SAFETY_ARMED),
+        )
+        assert self._loop is not None
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+        self._watchdog = self._loop.call_later(s.heartbeat_timeout_s, self._on_timeout)
+        self._alive = True
+
+    def _on_timeout(self) -> None:
+        self._watchdog = None
+        if self._alive:
+            self._alive = False
+            self._bump("link_losses")
+            self._notify()
+
+    def _on_position_velocity(self, pv: Any, now: float) -> None:
+        p, v = pv.position, pv.velocity
+        self._set(
+            local_position=LocalPositionNed(
+                received_s=now,
+                position_ned_m=(p.north_m, p.east_m, p.down_m),
+                velocity_ned_m_s=(v.north_m_s, v.east_m_s, v.down_m_s),
+            )
+        )
+
+    def _on_attitude(self, e: Any, now: float) -> None:
+        self._set(
+            attitude=AttitudeEuler(
+                received_s=now,
+                roll_rad=math.radians(e.roll_deg),
+                pitch_rad=math.radians(e.pitch_deg),
+                yaw_rad=wrap_pi(math.radians(e.yaw_deg)),
+                yaw_rate_rad_s=0.0,  # not in MAVSDK's Euler angle
+            )
+        )
+
+    def _on_position(self, p: Any, now: float) -> None:
+        self._set(
+            global_position=GlobalPosition(
+                received_s=now,
+                latitude_deg=p.latitude_deg,
+                longitude_deg=p.longitude_deg,
+                altitude_amsl_m=p.absolute_altitude_m,
+                relative_altitude_m=p.relative_altitude_m,
+                heading_rad=None,
+            )
+        )
+
+    def _on_home(self, h: Any, now: float) -> None:
+        self._set(home=GeoPoint(now, h.latitude_deg, h.longitude_deg, h.absolute_altitude_m))
+
+    def _on_landed(self, state: Any, now: float) -> None:
+        # MAVSDK's LandedState numbers are MAV_LANDED_STATE's.
+        try:
+            self._set(landed_state=LandedState(int(state)))
+        except ValueError:
+            self._set(landed_state=LandedState.UNDEFINED)
+
+    def _on_gimbal_list(self, gimbals: Any, now: float) -> None:
+        items = list(gimbals.gimbals)
+        if items:
+            self._gimbal_id = int(items[0].gimbal_id)
+
+    def _on_gimbal_attitude(self, a: Any, now: float) -> None:
+        north, forward = a.euler_angle_north, a.euler_angle_forward
+        if not (math.isfinite(north.pitch_deg) and math.isfinite(north.yaw_deg)):
+            return
+        self._set(
+            gimbal=GimbalAttitude(
+                received_s=now,
+                gimbal_device_id=int(a.gimbal_id),
+                roll_rad=math.radians(north.roll_deg),
+                pitch_rad=math.radians(north.pitch_deg),
+                yaw_earth_rad=wrap_pi(math.radians(north.yaw_deg)),
+                yaw_body_rad=(
+                    wrap_pi(math.radians(forward.yaw_deg))
+                    if math.isfinite(forward.yaw_deg)
+                    else None
+                ),
+                yaw_in_earth_frame=True,  # MAVSDK resolves the frame flags itself
+                flags=0,
+            )
+        )
+
+    def _on_gimbal_control(self, c: Any, now: float) -> None:
+        self._set(
+            gimbal_status=GimbalManagerStatus(
+                received_s=now,
+                gimbal_device_id=int(c.gimbal_id),
+                primary_control=(int(c.sysid_primary_control), int(c.compid_primary_control)),
+                secondary_control=(
+                    int(c.sysid_secondary_control),
+                    int(c.compid_secondary_control),
+                ),
+                flags=0,
+            )
+        )
+
+    def _on_ack(self, msg: Any, now: float) -> None:
+        if msg.system_id == self.settings.target_system:
+            self._bump("acks_received")
+
+    # ---------------------------------------------------------------- commands
+    async def command(
+        self,
+        command_id: int,
+        params: Sequence[float] = (),
+        target_component: int | None = None,
+    ) -> CommandResult:
+        """COMMAND_LONG through MAVSDK's MavlinkDirect, which retries and waits."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectError, MavlinkMessage
+
+        direct = self._plugin("direct")
+        s = self.settings
+        comp = s.target_component if target_component is None else target_component
+        name = _command_name(command_id)
+        p = [float(v) for v in params]
+        if len(p) > 7:
+            raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
+        p += [0.0] * (7 - len(p))
+        try:
+            require_finite(name, params=p)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        fields = {
+            "target_system": s.target_system,
+            "target_component": comp,
+            "command": command_id,
+            "confirmation": 0,
+            **{f"param{i + 1}": v for i, v in enumerate(p)},
+        }
+        message = MavlinkMessage(
+            "COMMAND_LONG",
+            s.own_system,
+            s.source_component,
+            s.target_system,
+            comp,
+            json.dumps(fields),
+        )
+        self._bump("commands_sent")
+        try:
+            ack = await direct.send_command(message)
+        except MavlinkDirectError as exc:
+            self._bump("command_timeouts")
+            raise CommandTimeoutError(
+                f"{name}{tuple(p)} to {s.target_system}/{comp}: no COMMAND_ACK ({exc})"
+            ) from exc
+        ack_fields = json.loads(ack.fields_json)
+        code = int(ack_fields["result"])
+        result = CommandResult(
+            command=command_id,
+            command_name=name,
+            result_code=code,
+            accepted=code == MAV_RESULT_ACCEPTED,
+            target_component=comp,
+            params=tuple(p),
+            progress=int(ack_fields.get("progress", 0)),
+        )
+        self._set(last_ack=result)
+        return result
+
+    async def _plugin_call(
+        self, command_id: int, component: int, call: Callable[[], Any], args: tuple[float, ...]
+    ) -> CommandResult:
+        """Run a MAVSDK plugin call and express its outcome as a CommandResult."""
+        from mavsdk.asyncio import MavsdkError
+
+        self._bump("commands_sent")
+        code = MAV_RESULT_ACCEPTED
+        detail = ""
+        try:
+            await call()
+        except MavsdkError as exc:
+            # MAVSDK reports its own result enum, not MAV_RESULT: DENIED stands for
+            # "refused", FAILED for everything else (timeouts, no system, ...).
+            result_enum = getattr(exc, "result", None)
+            detail = getattr(result_enum, "name", str(exc))
+            code = _MAV_RESULT_DENIED if "DENIED" in detail else _MAV_RESULT_FAILED
+        result = CommandResult(
+            command=command_id,
+            command_name=_command_name(command_id),
+            result_code=code,
+            accepted=code == MAV_RESULT_ACCEPTED,
+            target_component=component,
+            params=args,
+            detail=detail,
+        )
+        self._set(last_ack=result)
+        return result
+
+    # ------------------------------------------------------------ domain verbs
+    async def send_heartbeat(self) -> None:
+        # MAVSDK sends this component's HEARTBEAT at 1 Hz by itself.
+        self._plugin("telemetry")
+        self._bump("heartbeats_sent")
+
+    async def send_setpoint(self, setpoint: VehicleSetpoint, include_yaw: bool = True) -> None:
+        from mavsdk.asyncio.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+
+        offboard = self._plugin("offboard")
+        try:
+            pos, vel, acc, yaw = check_setpoint(setpoint)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        if not include_yaw:
+            raise BackendUnavailableError("MAVSDK offboard setpoints always carry a yaw")
+        yaw_deg = math.degrees(yaw)
+        await offboard.set_position_velocity_acceleration_ned(
+            PositionNedYaw(*pos, yaw_deg), VelocityNedYaw(*vel, yaw_deg), AccelerationNed(*acc)
+        )
+        self._bump("setpoints_sent")
+
+    async def take_gimbal_control(self) -> CommandResult:
+        from mavsdk.asyncio.plugins.gimbal import ControlMode
+
+        gimbal = self._plugin("gimbal")
+        self._bump("gimbal_commands_sent")
+        gid = self._gimbal_id
+        return await self._plugin_call(
+            _MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+            self.settings.target_component,
+            lambda: gimbal.take_control(gid, ControlMode.PRIMARY),
+            (float(gid),),
+        )
+
+    async def release_gimbal_control(self) -> CommandResult:
+        gimbal = self._plugin("gimbal")
+        self._bump("gimbal_commands_sent")
+        gid = self._gimbal_id
+        return await self._plugin_call(
+            _MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+            self.settings.target_component,
+            lambda: gimbal.release_control(gid),
+            (float(gid),),
+        )
+
+    async def set_gimbal(self, command: GimbalCommand) -> None:
+        from mavsdk.asyncio.plugins.gimbal import GimbalMode, SendMode
+
+        gimbal = self._plugin("gimbal")
+        try:
+            check_gimbal_command(command)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        s = self.settings
+        if self._flavour is AutopilotFlavour.ARDUPILOT:
+            pitch_rate, yaw_rate = gimbal_rate_command(
+                command, self._t.gimbal, s.gimbal_rate_gain_1_s, s.gimbal_max_rate_rad_s
+            )
+            await gimbal.set_angular_rates(
+                self._gimbal_id,
+                0.0,
+                math.degrees(pitch_rate),
+                math.degrees(yaw_rate),
+                GimbalMode.YAW_LOCK,
+                SendMode.STREAM,
+            )
+        else:
+            await gimbal.set_angles(
+                self._gimbal_id,
+                0.0,
+                math.degrees(command.pitch_rad),
+                math.degrees(command.yaw_rad),
+                GimbalMode.YAW_LOCK,
+                SendMode.STREAM,
+            )
+        self._bump("gimbal_commands_sent")
+
+    async def set_camera_zoom_focus(
+        self, focal_length_mm: float, focus_distance_m: float
+    ) -> CameraResult:
+        self._plugin("direct")
+        try:
+            check_lens(focal_length_mm, focus_distance_m)
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
+        cam = self.settings.camera_component
+        self._bump("camera_commands_sent", 2)
+        zoom = await self.command(
+            _MAV_CMD_SET_CAMERA_ZOOM, (_ZOOM_TYPE_FOCAL_LENGTH, focal_length_mm), cam
+        )
+        focus = await self.command(
+            _MAV_CMD_SET_CAMERA_FOCUS, (_FOCUS_TYPE_METERS, focus_distance_m), cam
+        )
+        return CameraResult(zoom=zoom, focus=focus)
+
+    async def arm(self) -> CommandResult:
+        self._require_flight_commands("arm")
+        action = self._plugin("action")
+        return await self._plugin_call(
+            _MAV_CMD_COMPONENT_ARM_DISARM, self.settings.target_component, action.arm, (1.0,)
+        )
+
+    async def disarm(self) -> CommandResult:
+        self._require_flight_commands("disarm")
+        action = self._plugin("action")
+        return await self._plugin_call(
+            _MAV_CMD_COMPONENT_ARM_DISARM, self.settings.target_component, action.disarm, (0.0,)
+        )
+
+    async def set_guided_mode(self) -> CommandResult:
+        """PX4: ``offboard.start()``, which needs ``send_setpoint`` first. ArduPilot: GUIDED."""
+        self._require_flight_commands("set_guided_mode")
+        if self._flavour is AutopilotFlavour.ARDUPILOT:
+            return await self.command(_MAV_CMD_DO_SET_MODE, (1, ARDUPILOT_GUIDED_MODE))
+        offboard = self._plugin("offboard")
+        return await self._plugin_call(
+            _MAV_CMD_DO_SET_MODE, self.settings.target_component, offboard.start, (1.0, 6.0)
+        )
+
+    async def takeoff(self, altitude_m: float) -> CommandResult:
+        self._require_flight_commands("takeoff")
+        require_finite("takeoff", altitude_m=altitude_m)
+        action = self._plugin("action")
+
+        async def go() -> None:
+            await action.set_takeoff_altitude(altitude_m)
+            await action.takeoff()
+
+        return await self._plugin_call(
+            _MAV_CMD_NAV_TAKEOFF, self.settings.target_component, go, (altitude_m,)
+        )
+
+    async def land(self) -> CommandResult:
+        self._require_flight_commands("land")
+        action = self._plugin("action")
+        return await self._plugin_call(
+            _MAV_CMD_NAV_LAND, self.settings.target_component, action.land, ()
+        )

@@ -1,0 +1,809 @@
+"""The vehicle interface: one abstract link to an autopilot, implementations chosen by name.
+
+Everything above this module speaks in domain verbs (``send_setpoint``, ``set_gimbal``,
+``take_gimbal_control``) and reads a frozen :class:`VehicleTelemetry` snapshot; the wire
+(pymavlink or MAVSDK) stays inside the implementations. Frames: positions and velocities
+in the autopilot's local NED frame, angles in radians, yaw clockwise from north.
+
+Two invariants hold for every backend: nothing non-finite ever leaves the process (every
+outgoing value is checked and refused with :class:`NonFiniteValueError` before it reaches
+the transport), and the asyncio event loop never blocks.
+"""
+
+from __future__ import annotations
+
+import abc
+import asyncio
+import enum
+import math
+import os
+import stat
+import time
+from collections.abc import AsyncGenerator, Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+
+from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
+
+Clock = Callable[[], float]
+Vec3 = tuple[float, float, float]
+
+MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_COMP_ID_CAMERA = 100
+MAV_COMP_ID_GIMBAL = 154
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+
+# MAV_RESULT values the interface names (common.xml), so callers need no dialect import.
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+_MAV_RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+    7: "COMMAND_LONG_ONLY",
+    8: "COMMAND_INT_ONLY",
+    9: "UNSUPPORTED_MAV_FRAME",
+}
+
+
+# --------------------------------------------------------------------------- errors
+class VehicleLinkError(RuntimeError):
+    """Base of the vehicle link's errors."""
+
+
+class UnknownBackendError(VehicleLinkError, ValueError):
+    """``open_vehicle_link`` was asked for a backend that does not exist."""
+
+
+class LinkSettingsError(VehicleLinkError, ValueError):
+    """A :class:`LinkSettings` field is out of range; the message names the field."""
+
+
+class NonFiniteValueError(VehicleLinkError, ValueError):
+    """An outgoing value is NaN or infinite; it was refused before reaching the wire."""
+
+
+class SigningKeyError(VehicleLinkError, ValueError):
+    """The MAVLink 2 signing key file cannot be used."""
+
+
+class SigningKeyPermissionError(SigningKeyError):
+    """The signing key file is readable or writable by group or others."""
+
+
+class SigningKeyFormatError(SigningKeyError):
+    """The signing key file holds neither 32 raw bytes nor 64 hexadecimal characters."""
+
+
+class SigningNotSupportedError(VehicleLinkError):
+    """The selected backend cannot sign MAVLink 2 traffic."""
+
+
+class CommandParamsError(VehicleLinkError, ValueError):
+    """A command was given more than the 7 parameters COMMAND_LONG carries."""
+
+
+class CommandTimeoutError(VehicleLinkError):
+    """No COMMAND_ACK arrived for a command after every retry."""
+
+
+class LinkClosedError(VehicleLinkError):
+    """The link was closed (or never started) while an operation needed it."""
+
+
+class FlightCommandsNotAllowedError(VehicleLinkError):
+    """Arming, mode changes, takeoff and landing are disabled by the settings."""
+
+
+class MissingTelemetryError(VehicleLinkError):
+    """An operation needs telemetry that has not arrived yet (home position, ...)."""
+
+
+class BackendUnavailableError(VehicleLinkError):
+    """The backend could not connect to the vehicle or lacks a capability."""
+
+
+# ------------------------------------------------------------------------ settings
+class AutopilotFlavour(enum.Enum):
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """How to reach the autopilot and what to ask of it.
+
+    ``connection``: a pymavlink connection string (``udpin:127.0.0.1:14550``,
+    ``/dev/ttyAMA0,921600``) or a MAVSDK one (``udpin://127.0.0.1:14550``).
+    ``source_system`` defaults to the target system: a companion computer is part of
+    the vehicle's system, with its own component id (191, onboard computer).
+    ``signing_key_file``: 32 raw bytes or 64 hex characters, mode 0600 or stricter.
+    ``signing_allow_unsigned``: accept unsigned incoming messages (for an autopilot that
+    does not sign); otherwise only unsigned RADIO_STATUS is accepted, as radios cannot sign.
+    ``gimbal_rate_gain_1_s``: proportional gain that turns the gimbal angle error into a
+    rate where the autopilot only takes rates (ArduPilot).
+    ``allow_flight_commands``: arming, disarming, mode changes, takeoff and landing are
+    refused unless this is true (SPEC: only when the config allows it, e.g. simulator).
+    """
+
+    connection: str
+    flavour: str = "ardupilot"
+    target_system: int = 1
+    target_component: int = MAV_COMP_ID_AUTOPILOT1
+    source_system: int | None = None
+    source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER
+    camera_component: int = MAV_COMP_ID_CAMERA
+    gimbal_component: int = MAV_COMP_ID_GIMBAL
+    heartbeat_timeout_s: float = 1.5
+    heartbeat_period_s: float = 1.0
+    signing_key_file: Path | None = None
+    signing_allow_unsigned: bool = False
+    fast_stream_rate_hz: float = 30.0
+    slow_stream_rate_hz: float = 2.0
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+    gimbal_rate_gain_1_s: float = 2.0
+    gimbal_max_rate_rad_s: float = 1.5
+    allow_flight_commands: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.connection:
+            raise LinkSettingsError("connection: empty; give e.g. 'udpin:127.0.0.1:14550'")
+        if self.flavour not in {f.value for f in AutopilotFlavour}:
+            raise LinkSettingsError(f"flavour: {self.flavour!r} is not one of 'ardupilot', 'px4'")
+        for name in ("target_system", "target_component", "source_component"):
+            _check_id(name, getattr(self, name))
+        _check_id("camera_component", self.camera_component)
+        _check_id("gimbal_component", self.gimbal_component)
+        if self.source_system is not None:
+            _check_id("source_system", self.source_system)
+        for name in (
+            "heartbeat_timeout_s",
+            "heartbeat_period_s",
+            "fast_stream_rate_hz",
+            "slow_stream_rate_hz",
+            "command_timeout_s",
+            "gimbal_max_rate_rad_s",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise LinkSettingsError(f"{name}: must be a finite number > 0, got {value}")
+        if not (math.isfinite(self.gimbal_rate_gain_1_s) and self.gimbal_rate_gain_1_s >= 0.0):
+            raise LinkSettingsError(
+                f"gimbal_rate_gain_1_s: must be finite and >= 0, got {self.gimbal_rate_gain_1_s}"
+            )
+        if self.command_retries < 0:
+            raise LinkSettingsError(f"command_retries: must be >= 0, got {self.command_retries}")
+
+    @property
+    def autopilot(self) -> AutopilotFlavour:
+        return AutopilotFlavour(self.flavour)
+
+    @property
+    def own_system(self) -> int:
+        return self.target_system if self.source_system is None else self.source_system
+
+
+def _check_id(name: str, value: int) -> None:
+    if not 1 <= value <= 255:
+        raise LinkSettingsError(f"{name}: MAVLink ids are 1..255, got {value}")
+
+
+def load_signing_key(path: Path) -> bytes:
+    """Read a 32-byte MAVLink 2 signing key: 32 raw bytes or 64 hex characters.
+
+    Refuses a file that group or others may read or write: the key authorises flying
+    the vehicle.
+    """
+    try:
+        mode = os.stat(path).st_mode
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"signing key file {path}: cannot read: {exc}") from exc
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise SigningKeyPermissionError(
+            f"signing key file {path}: mode {stat.filemode(mode)} lets group/others access "
+            f"it; run 'chmod 600 {path}'"
+        )
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise SigningKeyFormatError(
+        f"signing key file {path}: expected 32 raw bytes or 64 hex characters, "
+        f"got {len(data)} bytes"
+    )
+
+
+# ----------------------------------------------------------------------- telemetry
+class FlightMode(enum.Enum):
+    """What the autopilot's mode means to cinepilot (copter modes)."""
+
+    GUIDED = "guided"  # ArduPilot GUIDED, PX4 OFFBOARD: external setpoints are flown
+    HOLD = "hold"  # LOITER / BRAKE / POSHOLD / AUTO.LOITER
+    TAKEOFF = "takeoff"
+    LAND = "land"
+    RETURN = "return"
+    MISSION = "mission"
+    MANUAL = "manual"  # a pilot-flown mode
+    OTHER = "other"
+    UNKNOWN = "unknown"  # no heartbeat yet
+
+
+_ARDUCOPTER_MODES: dict[int, FlightMode] = {
+    0: FlightMode.MANUAL,  # STABILIZE
+    1: FlightMode.MANUAL,  # ACRO
+    2: FlightMode.MANUAL,  # ALT_HOLD
+    3: FlightMode.MISSION,  # AUTO
+    4: FlightMode.GUIDED,
+    5: FlightMode.HOLD,  # LOITER
+    6: FlightMode.RETURN,  # RTL
+    9: FlightMode.LAND,
+    16: FlightMode.HOLD,  # POSHOLD
+    17: FlightMode.HOLD,  # BRAKE
+    21: FlightMode.RETURN,  # SMART_RTL
+    27: FlightMode.RETURN,  # AUTO_RTL
+}
+ARDUPILOT_GUIDED_MODE = 4
+ARDUPILOT_LAND_MODE = 9
+
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_AUTO = 4
+PX4_SUB_AUTO_LAND = 6
+_PX4_AUTO_SUB: dict[int, FlightMode] = {
+    2: FlightMode.TAKEOFF,
+    3: FlightMode.HOLD,  # LOITER
+    4: FlightMode.MISSION,
+    5: FlightMode.RETURN,
+    6: FlightMode.LAND,
+    9: FlightMode.LAND,  # PRECLAND
+    10: FlightMode.TAKEOFF,  # VTOL takeoff
+}
+_PX4_MANUAL_MAIN = {1, 2, 3, 5, 7, 8}  # MANUAL ALTCTL POSCTL ACRO STABILIZED RATTITUDE
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4 HEARTBEAT custom_mode: main mode in byte 2, sub mode in byte 3."""
+    return (main << 16) | (sub << 24)
+
+
+def decode_flight_mode(flavour: AutopilotFlavour, custom_mode: int) -> FlightMode:
+    """Map a HEARTBEAT custom_mode of a copter to a :class:`FlightMode`."""
+    if flavour is AutopilotFlavour.ARDUPILOT:
+        return _ARDUCOPTER_MODES.get(custom_mode, FlightMode.OTHER)
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    if main == PX4_MAIN_OFFBOARD:
+        return FlightMode.GUIDED
+    if main == PX4_MAIN_AUTO:
+        return _PX4_AUTO_SUB.get(sub, FlightMode.OTHER)
+    if main in _PX4_MANUAL_MAIN:
+        return FlightMode.MANUAL
+    return FlightMode.OTHER
+
+
+class LandedState(enum.Enum):
+    """EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE)."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+@dataclass(frozen=True)
+class LocalPositionNed:
+    """LOCAL_POSITION_NED: position and velocity in the autopilot's local NED frame."""
+
+    received_s: float
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+
+
+@dataclass(frozen=True)
+class AttitudeEuler:
+    """Vehicle attitude (ZYX Euler: roll, pitch, yaw from north) and yaw rate."""
+
+    received_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    yaw_rate_rad_s: float
+
+
+@dataclass(frozen=True)
+class GlobalPosition:
+    """GLOBAL_POSITION_INT: WGS84 position, altitude AMSL and above home."""
+
+    received_s: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_amsl_m: float
+    relative_altitude_m: float
+    heading_rad: float | None
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    """A WGS84 point (HOME_POSITION, GPS_GLOBAL_ORIGIN), altitude AMSL."""
+
+    received_s: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_amsl_m: float
+
+
+@dataclass(frozen=True)
+class GimbalAttitude:
+    """GIMBAL_DEVICE_ATTITUDE_STATUS turned into earth-frame camera angles.
+
+    Pitch is always relative to the horizon. ``yaw_in_earth_frame`` says how the device
+    reported yaw (flags YAW_IN_EARTH_FRAME / YAW_IN_VEHICLE_FRAME, or YAW_LOCK for old
+    devices); a vehicle-frame yaw is turned into ``yaw_earth_rad`` with the vehicle's yaw
+    (None until an attitude has arrived). ``yaw_body_rad`` is the yaw relative to the
+    vehicle when known.
+    """
+
+    received_s: float
+    gimbal_device_id: int
+    roll_rad: float
+    pitch_rad: float
+    yaw_earth_rad: float | None
+    yaw_body_rad: float | None
+    yaw_in_earth_frame: bool
+    flags: int
+
+
+@dataclass(frozen=True)
+class GimbalManagerInformation:
+    received_s: float
+    gimbal_device_id: int
+    cap_flags: int
+    pitch_min_rad: float
+    pitch_max_rad: float
+    yaw_min_rad: float
+    yaw_max_rad: float
+
+
+@dataclass(frozen=True)
+class GimbalManagerStatus:
+    """Who controls the gimbal (sysid, compid); (0, 0) is nobody."""
+
+    received_s: float
+    gimbal_device_id: int
+    primary_control: tuple[int, int]
+    secondary_control: tuple[int, int]
+    flags: int
+
+
+@dataclass(frozen=True)
+class CameraInformation:
+    received_s: float
+    component_id: int
+    vendor_name: str
+    model_name: str
+    focal_length_mm: float
+    sensor_width_mm: float
+    sensor_height_mm: float
+    resolution_px: tuple[int, int]
+    flags: int
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    received_s: float
+    component_id: int
+    zoom_level_percent: float
+    focus_level_percent: float
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """The outcome of one command: the final COMMAND_ACK for it."""
+
+    command: int
+    command_name: str
+    result_code: int
+    accepted: bool
+    target_component: int
+    params: tuple[float, ...] = ()
+    progress: int = 0
+    detail: str = ""  # the backend's own words where it has no MAV_RESULT (MAVSDK)
+
+    @property
+    def result_name(self) -> str:
+        return _MAV_RESULT_NAMES.get(self.result_code, str(self.result_code))
+
+    def describe(self) -> str:
+        return (
+            f"{self.command_name}{self.params} to component {self.target_component}: "
+            f"{self.result_name}{' (' + self.detail + ')' if self.detail else ''}"
+        )
+
+
+@dataclass(frozen=True)
+class CameraResult:
+    """Acks of a zoom + focus request; ``accepted`` only when both were accepted."""
+
+    zoom: CommandResult
+    focus: CommandResult
+
+    @property
+    def accepted(self) -> bool:
+        return self.zoom.accepted and self.focus.accepted
+
+
+@dataclass(frozen=True)
+class LinkCounters:
+    """What the link sent and received, for status and tests."""
+
+    heartbeats_sent: int = 0
+    setpoints_sent: int = 0
+    gimbal_commands_sent: int = 0
+    camera_commands_sent: int = 0
+    commands_sent: int = 0  # COMMAND_LONG transmissions, retries included
+    command_timeouts: int = 0
+    refused_non_finite: int = 0
+    messages_received: int = 0
+    acks_received: int = 0
+    link_losses: int = 0
+    stream_requests: int = 0
+
+
+@dataclass(frozen=True)
+class VehicleTelemetry:
+    """A consistent snapshot of everything known about the vehicle.
+
+    ``*_s`` times are on the link's monotonic clock; ``now_s`` is when the snapshot was
+    taken, so ages are ``now_s - received_s``.
+    """
+
+    now_s: float
+    heartbeat_s: float | None = None
+    autopilot: AutopilotFlavour | None = None
+    custom_mode: int | None = None
+    flight_mode: FlightMode = FlightMode.UNKNOWN
+    armed: bool = False
+    landed_state: LandedState = LandedState.UNDEFINED
+    local_position: LocalPositionNed | None = None
+    attitude: AttitudeEuler | None = None
+    global_position: GlobalPosition | None = None
+    home: GeoPoint | None = None
+    origin: GeoPoint | None = None
+    gimbal: GimbalAttitude | None = None
+    gimbal_manager: GimbalManagerInformation | None = None
+    gimbal_status: GimbalManagerStatus | None = None
+    camera: CameraInformation | None = None
+    camera_settings: CameraSettings | None = None
+    last_ack: CommandResult | None = None
+    last_status_text: str | None = None
+    components: frozenset[int] = field(default_factory=frozenset)
+
+    @property
+    def heartbeat_age_s(self) -> float:
+        """Seconds since the autopilot's last HEARTBEAT; infinite before the first."""
+        if self.heartbeat_s is None:
+            return math.inf
+        return self.now_s - self.heartbeat_s
+
+    @property
+    def airborne(self) -> bool:
+        return self.landed_state in (LandedState.IN_AIR, LandedState.LANDING)
+
+
+# ------------------------------------------------------------------ value checking
+def require_finite(what: str, **values: float | Sequence[float]) -> None:
+    """Raise :class:`NonFiniteValueError` naming ``what`` and the offending field."""
+    for name, value in values.items():
+        items = [value] if isinstance(value, (int, float)) else list(value)
+        for item in items:
+            if not math.isfinite(float(item)):
+                raise NonFiniteValueError(f"{what}: {name}={value!r} is not finite; not sent")
+
+
+def vec3(what: str, name: str, value: Iterable[float]) -> Vec3:
+    """Three finite floats from an array-like, or :class:`NonFiniteValueError`."""
+    items = [float(v) for v in value]
+    if len(items) != 3:
+        raise NonFiniteValueError(f"{what}: {name} must have 3 components, got {len(items)}")
+    require_finite(what, **{name: items})
+    return (items[0], items[1], items[2])
+
+
+def wrap_pi(angle_rad: float) -> float:
+    return math.atan2(math.sin(angle_rad), math.cos(angle_rad))
+
+
+def euler_from_quaternion(q: Sequence[float]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in radians, ZYX convention, from a w-x-y-z quaternion."""
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def gimbal_rate_command(
+    command: GimbalCommand,
+    measured: GimbalAttitude | None,
+    gain_1_s: float,
+    max_rate_rad_s: float,
+) -> tuple[float, float]:
+    """(pitch_rate, yaw_rate) in rad/s: feed-forward plus a P-term on the angle error.
+
+    For gimbal managers that only follow rates (ArduPilot ignores angles sent with rates),
+    the angle goal would otherwise be lost and the camera would drift; the P-term on the
+    measured earth-frame attitude closes that loop here. Clamped to ``max_rate_rad_s``.
+    """
+    pitch_rate = command.pitch_rate_rad_s
+    yaw_rate = command.yaw_rate_rad_s
+    if measured is not None:
+        pitch_rate += gain_1_s * (command.pitch_rad - measured.pitch_rad)
+        if measured.yaw_earth_rad is not None:
+            yaw_rate += gain_1_s * wrap_pi(command.yaw_rad - measured.yaw_earth_rad)
+
+    def clamp(v: float) -> float:
+        return max(-max_rate_rad_s, min(max_rate_rad_s, v))
+
+    return clamp(pitch_rate), clamp(yaw_rate)
+
+
+def check_setpoint(setpoint: VehicleSetpoint) -> tuple[Vec3, Vec3, Vec3, float]:
+    """Validated (position, velocity, acceleration, yaw) of a setpoint."""
+    what = "vehicle setpoint"
+    pos = vec3(what, "position_ned_m", setpoint.position_ned_m)
+    vel = vec3(what, "velocity_ned_m_s", setpoint.velocity_ned_m_s)
+    acc = vec3(what, "acceleration_ned_m_s2", setpoint.acceleration_ned_m_s2)
+    require_finite(what, yaw_rad=setpoint.yaw_rad)
+    return pos, vel, acc, float(setpoint.yaw_rad)
+
+
+def check_gimbal_command(command: GimbalCommand) -> None:
+    require_finite(
+        "gimbal command",
+        pitch_rad=command.pitch_rad,
+        yaw_rad=command.yaw_rad,
+        pitch_rate_rad_s=command.pitch_rate_rad_s,
+        yaw_rate_rad_s=command.yaw_rate_rad_s,
+    )
+
+
+def check_lens(focal_length_mm: float, focus_distance_m: float) -> None:
+    require_finite(
+        "camera zoom/focus", focal_length_mm=focal_length_mm, focus_distance_m=focus_distance_m
+    )
+    if focal_length_mm <= 0.0 or focus_distance_m <= 0.0:
+        raise NonFiniteValueError(
+            f"camera zoom/focus: focal_length_mm={focal_length_mm} and "
+            f"focus_distance_m={focus_distance_m} must be > 0; not sent"
+        )
+
+
+# ----------------------------------------------------------------------- interface
+class VehicleLink(abc.ABC):
+    """One connection to one autopilot (and its gimbal and camera components).
+
+    Lifecycle: ``await link.start()`` (or ``async with``), then ``await link.close()``,
+    which cancels every task the link owns. All methods must be called from the event
+    loop that started the link.
+    """
+
+    def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
+        self.settings = settings
+        self._clock = clock
+        self._subscribers: set[asyncio.Event] = set()
+
+    # lifecycle ---------------------------------------------------------------
+    @abc.abstractmethod
+    async def start(self) -> None:
+        """Open the transport and start the link's own tasks; does not wait for the vehicle."""
+
+    @abc.abstractmethod
+    async def close(self) -> None:
+        """Cancel every owned task and close the transport; idempotent."""
+
+    async def __aenter__(self) -> VehicleLink:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    # telemetry ---------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def telemetry(self) -> VehicleTelemetry:
+        """The latest snapshot, stamped with the clock's now."""
+
+    @property
+    @abc.abstractmethod
+    def counters(self) -> LinkCounters: ...
+
+    @property
+    def link_alive(self) -> bool:
+        """True while the autopilot's HEARTBEAT is younger than ``heartbeat_timeout_s``."""
+        return self.telemetry.heartbeat_age_s <= self.settings.heartbeat_timeout_s
+
+    def _notify(self) -> None:
+        """Wake every ``telemetry_updates`` iterator (called by implementations)."""
+        for event in self._subscribers:
+            event.set()
+
+    async def telemetry_updates(self) -> AsyncGenerator[VehicleTelemetry, None]:
+        """Yield a snapshot after every change (link loss included); skips to the latest."""
+        event = asyncio.Event()
+        self._subscribers.add(event)
+        try:
+            while True:
+                await event.wait()
+                event.clear()
+                yield self.telemetry
+        finally:
+            self._subscribers.discard(event)
+
+    async def wait_for(
+        self, predicate: Callable[[VehicleTelemetry], bool], timeout_s: float
+    ) -> VehicleTelemetry:
+        """Wait until ``predicate(telemetry)`` holds; ``TimeoutError`` after ``timeout_s``."""
+        snapshot = self.telemetry
+        if predicate(snapshot):
+            return snapshot
+
+        async def watch() -> VehicleTelemetry:
+            updates = self.telemetry_updates()
+            try:
+                async for t in updates:
+                    if predicate(t):
+                        return t
+            finally:
+                await updates.aclose()
+            raise LinkClosedError("telemetry stream ended")
+
+        return await asyncio.wait_for(watch(), timeout_s)
+
+    # domain verbs ------------------------------------------------------------
+    @abc.abstractmethod
+    async def send_heartbeat(self) -> None:
+        """One onboard-controller HEARTBEAT (the link also sends them at 1 Hz itself)."""
+
+    @abc.abstractmethod
+    async def send_setpoint(self, setpoint: VehicleSetpoint, include_yaw: bool = True) -> None:
+        """Position + velocity + acceleration (+ yaw) target in local NED; yaw rate ignored.
+
+        Raises :class:`NonFiniteValueError` before sending if any value is not finite.
+        """
+
+    @abc.abstractmethod
+    async def take_gimbal_control(self) -> CommandResult:
+        """Become the gimbal manager's primary controller."""
+
+    @abc.abstractmethod
+    async def release_gimbal_control(self) -> CommandResult:
+        """Give up primary control of the gimbal (if held)."""
+
+    @abc.abstractmethod
+    async def set_gimbal(self, command: GimbalCommand) -> None:
+        """Steer the camera to an earth-frame pitch/yaw with feed-forward rates."""
+
+    @abc.abstractmethod
+    async def set_camera_zoom_focus(
+        self, focal_length_mm: float, focus_distance_m: float
+    ) -> CameraResult:
+        """Zoom to a focal length and focus at a distance on the MAVLink camera."""
+
+    @abc.abstractmethod
+    async def command(
+        self,
+        command_id: int,
+        params: Sequence[float] = (),
+        target_component: int | None = None,
+    ) -> CommandResult:
+        """COMMAND_LONG with retries; the final COMMAND_ACK as a result.
+
+        Raises :class:`CommandTimeoutError` when no ack arrives after every retry.
+        """
+
+    @abc.abstractmethod
+    async def arm(self) -> CommandResult: ...
+
+    @abc.abstractmethod
+    async def disarm(self) -> CommandResult: ...
+
+    @abc.abstractmethod
+    async def set_guided_mode(self) -> CommandResult:
+        """ArduPilot GUIDED or PX4 OFFBOARD.
+
+        PX4 accepts OFFBOARD only while setpoints already stream (for about a second):
+        the caller must stream ``send_setpoint`` first and keep streaming.
+        """
+
+    @abc.abstractmethod
+    async def takeoff(self, altitude_m: float) -> CommandResult:
+        """Take off to ``altitude_m`` above home (ArduPilot: in GUIDED, armed)."""
+
+    @abc.abstractmethod
+    async def land(self) -> CommandResult:
+        """Switch to the autopilot's land mode (lands where it is)."""
+
+    def _require_flight_commands(self, verb: str) -> None:
+        if not self.settings.allow_flight_commands:
+            raise FlightCommandsNotAllowedError(
+                f"{verb}: refused, settings.allow_flight_commands is false"
+            )
+
+
+BACKENDS: tuple[str, ...] = ("pymavlink", "mavsdk")
+
+
+def open_vehicle_link(
+    backend: str, settings: LinkSettings, clock: Clock = time.monotonic
+) -> VehicleLink:
+    """Build (not start) the link implementation named ``backend``.
+
+    Imports the backend lazily so that a missing optional dependency only matters to the
+    backend that needs it.
+    """
+    if backend == "pymavlink":
+        from cinepilot.adapters.mavlink_link import MavlinkLink
+
+        return MavlinkLink(settings, clock)
+    if backend == "mavsdk":
+        from cinepilot.adapters.mavsdk_link import MavsdkLink
+
+        return MavsdkLink(settings, clock)
+    raise UnknownBackendError(f"vehicle backend {backend!r}: choose one of {', '.join(BACKENDS)}")
+
+
+__all__ = [
+    "BACKENDS",
+    "AttitudeEuler",
+    "AutopilotFlavour",
+    "BackendUnavailableError",
+    "CameraInformation",
+    "CameraResult",
+    "CameraSettings",
+    "CommandParamsError",
+    "CommandResult",
+    "CommandTimeoutError",
+    "FlightCommandsNotAllowedError",
+    "FlightMode",
+    "GeoPoint",
+    "GimbalAttitude",
+    "GimbalManagerInformation",
+    "GimbalManagerStatus",
+    "GlobalPosition",
+    "LandedState",
+    "LinkClosedError",
+    "LinkCounters",
+    "LinkSettings",
+    "LinkSettingsError",
+    "LocalPositionNed",
+    "MissingTelemetryError",
+    "NonFiniteValueError",
+    "SigningKeyError",
+    "SigningKeyFormatError",
+    "SigningKeyPermissionError",
+    "SigningNotSupportedError",
+    "UnknownBackendError",
+    "VehicleLink",
+    "VehicleLinkError",
+    "VehicleTelemetry",
+    "decode_flight_mode",
+    "load_signing_key",
+    "open_vehicle_link",
+]

@@ -1,0 +1,155 @@
+"""The MAVSDK vehicle link against the mock vehicle (PX4 flavour) over loopback UDP."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager, suppress
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cinepilot.adapters.vehicle import (
+    FlightMode,
+    LinkSettings,
+    NonFiniteValueError,
+    SigningNotSupportedError,
+    VehicleLink,
+    open_vehicle_link,
+)
+from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
+from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig
+
+OWN = (1, 191)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def run(body: Callable[[], Awaitable[None]], timeout_s: float = 35.0) -> None:
+    async def main() -> None:
+        await asyncio.wait_for(body(), timeout_s)
+
+    asyncio.run(main())
+
+
+async def until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not cond():
+        if loop.time() > deadline:
+            raise AssertionError(f"{what} not reached within {timeout_s} s")
+        await asyncio.sleep(0.02)
+
+
+@asynccontextmanager
+async def connected() -> AsyncIterator[tuple[MockVehicle, VehicleLink]]:
+    port = free_port()
+    vehicle = MockVehicle(VehicleConfig(flavour=Flavour.PX4, gcs_port=port), MonotonicClock(2.0))
+    link = open_vehicle_link(
+        "mavsdk",
+        LinkSettings(
+            connection=f"udpin://127.0.0.1:{port}", flavour="px4", allow_flight_commands=True
+        ),
+    )
+    vehicle.start()
+    try:
+        await link.start()
+        yield vehicle, link
+    finally:
+        await link.close()
+        await asyncio.to_thread(vehicle.stop)
+
+
+def setpoint(pos: tuple[float, float, float]) -> VehicleSetpoint:
+    return VehicleSetpoint(0.0, np.array(pos), np.zeros(3), np.zeros(3), 0.0)
+
+
+def test_signing_refused_by_the_mavsdk_backend(tmp_path: Path) -> None:
+    key = tmp_path / "k"
+    key.write_bytes(bytes(32))
+    key.chmod(0o600)
+    with pytest.raises(SigningNotSupportedError):
+        open_vehicle_link(
+            "mavsdk", LinkSettings(connection="udpin://127.0.0.1:1", signing_key_file=key)
+        )
+
+
+@pytest.mark.timeout(60)
+def test_mavsdk_link_telemetry_offboard_gimbal_camera_and_heartbeat_loss() -> None:
+    async def body() -> None:
+        async with connected() as (vehicle, link):
+            t = await link.wait_for(
+                lambda t: (
+                    t.heartbeat_s is not None
+                    and t.local_position is not None
+                    and t.attitude is not None
+                    and t.home is not None
+                    and t.global_position is not None
+                ),
+                10.0,
+            )
+            assert link.link_alive and t.flight_mode is FlightMode.MANUAL
+
+            # Non-finite values never reach MAVSDK.
+            with pytest.raises(NonFiniteValueError):
+                await link.send_setpoint(setpoint((math.nan, 0.0, -2.0)))
+            with pytest.raises(NonFiniteValueError):
+                await link.set_gimbal(GimbalCommand(0.0, 0.0, math.inf, 0.0, 0.0))
+            assert vehicle.state.counters.setpoints == 0
+
+            # Camera: focal length and metres as raw commands, acks surfaced.
+            camera = await link.set_camera_zoom_focus(60.0, 6.0)
+            assert camera.accepted, (camera.zoom.describe(), camera.focus.describe())
+
+            # Arm, stream setpoints (MAVSDK repeats them), then OFFBOARD, then fly.
+            assert (await link.arm()).accepted
+            await link.wait_for(lambda t: t.armed, 5.0)
+            goal = (1.0, 2.0, -3.0)
+            await link.send_setpoint(setpoint(goal))
+            await until(lambda: vehicle.state.counters.setpoints >= 30, 10.0, "stream")
+            started = await link.set_guided_mode()
+            assert started.accepted, started.describe()
+            await link.wait_for(lambda t: t.flight_mode is FlightMode.GUIDED, 5.0)
+            await until(
+                lambda: math.dist(vehicle.state.position_ned_m, goal) < 0.3, 20.0, "position"
+            )
+
+            # Gimbal: primary control, then angles (PX4 flavour).
+            taken = await link.take_gimbal_control()
+            assert taken.accepted, taken.describe()
+            assert vehicle.state.gimbal_primary_control == OWN
+
+            async def steer() -> None:
+                while True:
+                    await link.set_gimbal(GimbalCommand(0.0, -0.4, 0.3, 0.0, 0.0))
+                    await asyncio.sleep(0.05)
+
+            task = asyncio.create_task(steer())
+            try:
+                await until(
+                    lambda: abs(vehicle.state.gimbal_pitch_rad + 0.4) < 0.03, 10.0, "gimbal"
+                )
+                await link.wait_for(
+                    lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.4) < 0.05, 5.0
+                )
+            finally:
+                task.cancel()
+                with suppress(asyncio.CancelledError):
+                    await task
+
+            # Heartbeat loss is seen by the link's own timer, and recovery after.
+            vehicle.drop_heartbeats(True)
+            await link.wait_for(lambda t: t.heartbeat_age_s > 1.5, 5.0)
+            assert not link.link_alive and link.counters.link_losses == 1
+            vehicle.drop_heartbeats(False)
+            await link.wait_for(lambda t: t.heartbeat_age_s < 1.0, 5.0)
+            assert link.link_alive
+
+    run(body)
