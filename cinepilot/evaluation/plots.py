@@ -21,6 +21,10 @@ def _pyplot():  # type: ignore[no-untyped-def]
     return plt
 
 
+def _runs(cine: FlightLog, base: FlightLog | None) -> list[tuple[FlightLog, str]]:
+    return [(cine, "-")] + ([(base, ":")] if base is not None else [])
+
+
 def _window(log: FlightLog, start_s: float, end_s: float):  # type: ignore[no-untyped-def]
     return [t for t in log.ticks if start_s <= t.t_s <= end_s]
 
@@ -31,13 +35,18 @@ def _mark(ax, start_s: float, end_s: float) -> None:  # type: ignore[no-untyped-
 
 
 def plot_depth_of_field(
-    cine: FlightLog, base: FlightLog, camera: CameraModel, start_s: float, end_s: float, out: Path
+    cine: FlightLog,
+    base: FlightLog | None,
+    camera: CameraModel,
+    start_s: float,
+    end_s: float,
+    out: Path,
 ) -> Path:
     """Seq. 3: D_n and D_f against desired, and the intrinsics over time (paper Fig. 3c-d)."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
     ax = axes[0]
-    for log, style in ((cine, "-"), (base, ":")):
+    for log, style in _runs(cine, base):
         ticks = _window(log, cine.t_start_s, end_s)
         t = [k.t_s for k in ticks]
         dofs = [dof_of(k, camera) for k in ticks]
@@ -70,14 +79,14 @@ def plot_depth_of_field(
 
 
 def plot_composition(
-    cine: FlightLog, base: FlightLog, camera: CameraModel, start_s: float, end_s: float,
+    cine: FlightLog, base: FlightLog | None, camera: CameraModel, start_s: float, end_s: float,
     out: Path, target_id: str = "woman",
 ) -> Path:  # fmt: skip
     """Seq. 5: J_im CineMPC vs baseline, the woman's image coordinates, the actuators."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
     ax = axes[0]
-    for log, style in ((cine, "-"), (base, ":")):
+    for log, style in _runs(cine, base):
         ticks = _window(log, log.t_start_s, end_s)
         ax.semilogy([k.t_s for k in ticks], [max(j_image(k, camera), 1e-3) for k in ticks], style,
                     label=f"J_im {log.controller}")  # fmt: skip
@@ -135,13 +144,13 @@ def plot_composition(
     return out
 
 
-def plot_relative_pose(cine: FlightLog, base: FlightLog, start_s: float, end_s: float,
+def plot_relative_pose(cine: FlightLog, base: FlightLog | None, start_s: float, end_s: float,
                        out: Path) -> Path:  # fmt: skip
     """Seq. 2: J_p-like rotation error over time and the camera's roll/pitch/yaw vs desired."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
     ax = axes[0]
-    for log, style in ((cine, "-"), (base, ":")):
+    for log, style in _runs(cine, base):
         ticks = _window(log, log.t_start_s, end_s)
         errs = [max(rotation_errors(k), default=np.nan) for k in ticks]
         ax.plot([k.t_s for k in ticks], errs, style, label=f"rotation error {log.controller}")

@@ -1,0 +1,732 @@
+"""The cinepilot service: one asyncio loop that owns every task and closes everything.
+
+Tasks (all owned, all cancelled on shutdown):
+- inputs: Zenoh samples (targets, lens state, shots) validated into the tracker and state;
+- mpc: every dt, a snapshot of the state, a solve in the executor, a new plan to follow;
+- stream: at the setpoint rate, the engagement decision and the commands it allows
+  (vehicle setpoints, gimbal, lens), each through the independent clamp;
+- status: the status and health on Zenoh and in the flight log, and sd_notify;
+- optionally the simulator's autostart (arm, take off, guided) and a run duration.
+
+The MPC never runs on the loop: solves go to a one-thread executor, and the plan they
+return is stamped with the snapshot's time. SIGTERM/SIGINT stop commanding, release the
+gimbal, flush the log and return 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import signal
+import time
+from collections import Counter, deque
+from collections.abc import Awaitable, Callable, Coroutine
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cinepilot.adapters.vehicle import (
+    FlightMode,
+    LinkSettings,
+    VehicleLink,
+    VehicleLinkError,
+    open_vehicle_link,
+)
+from cinepilot.adapters.zenoh_bus import BusError, ZenohBus, parse_shot_message, session_config
+from cinepilot.config.errors import ConfigError
+from cinepilot.config.model import CinepilotConfig
+from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
+from cinepilot.control.fallback import hold_plan
+from cinepilot.control.mpc import CineMpc, PinnedLens
+from cinepilot.control.plan import Plan, SolveFailure
+from cinepilot.control.safety import (
+    clamp_gimbal_command,
+    clamp_lens_setpoint,
+    clamp_vehicle_setpoint,
+)
+from cinepilot.core import model
+from cinepilot.core.geometry import FloatArray, camera_rotation, camera_rpy
+from cinepilot.daemon.engagement import Decision, Engagement, EngagementInputs, decide
+from cinepilot.daemon.sdnotify import SdNotifier
+from cinepilot.estimation.tracker import TargetTracker
+from cinepilot.messages.lens import LensCommand, LensState, MessageError, parse_lens_state
+from cinepilot.recorder import channels as ch
+from cinepilot.recorder.mcap_log import FlightRecorder
+from cinepilot.shots.references import horizon_reference
+
+
+@dataclass(frozen=True)
+class DaemonOptions:
+    """How this run of the service behaves beyond the config file."""
+
+    log_dir: Path = Path("cinepilot-logs")
+    #: The daemon's clock is ``time.time() - epoch_s``; track stamps must use the same.
+    epoch_s: float = 0.0
+    #: Stop after this long (the simulator); None: until SIGTERM.
+    duration_s: float | None = None
+    #: Arm, take off and switch to the guided mode (only where the config allows it).
+    autostart: bool = False
+    #: Land when the duration is over (only where the config allows it).
+    land_at_end: bool = False
+    baseline: bool = False
+    setpoint_hz: float = 20.0
+    status_hz: float = 2.0
+    state_max_age_s: float = 0.5
+    lens_max_age_s: float = 1.0
+    px4_takeover_lockout_s: float = 5.0
+    distance_margin_m: float = 0.5
+
+
+class DaemonError(RuntimeError):
+    """The service could not start (config, link or bus)."""
+
+
+def _f(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+class Daemon:
+    def __init__(self, config: CinepilotConfig, options: DaemonOptions) -> None:
+        self.config = config
+        self.options = options
+        self.settings = config.mpc_settings()
+        # The plan keeps a margin beyond the minimum target distance: the vehicle tracks its
+        # setpoints with a lag and the targets are estimates. The clamp keeps the limit.
+        safety = self.settings.safety
+        self.mpc_settings = replace(
+            self.settings,
+            safety=replace(
+                safety,
+                min_target_distance_m=safety.min_target_distance_m + options.distance_margin_m,
+            ),
+        )
+        self.camera = config.camera_model()
+        self.script = config.shot_script()
+        self.tracker = TargetTracker(config.to_tracker_settings())
+        self.follower = PlanFollower(blend_s=self.settings.dt_s)
+        self.stop_event = asyncio.Event()
+        self.decision = Decision(Engagement.PASSIVE, "starting")
+        self.counters: Counter[str] = Counter()
+        self.rejects: Counter[str] = Counter()
+        self.clamps: Counter[str] = Counter()
+        self.solve_ms: deque[float] = deque(maxlen=200)
+        self.solve_failures = 0
+        self.script_start_s: float | None = None
+        self.lens_state: LensState | None = None
+        self.last_lens_command: LensSetpoint | None = None
+        self.last_mpc_tick_s = -math.inf
+        self.hold_setpoint: VehicleSetpoint | None = None
+        self.left_guided_s = -math.inf
+        self.gimbal_controlled = False
+        self.last_plan_result: Plan | SolveFailure | None = None
+        self.targets_fresh = False
+        self._tasks: list[asyncio.Task[None]] = []
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cinepilot-mpc")
+        self.link: VehicleLink | None = None
+        self.bus: ZenohBus | None = None
+        self.session: Any = None
+        self.recorder: FlightRecorder | None = None
+        self.notifier = SdNotifier()
+        self.mpc: CineMpc | None = None
+
+    # ------------------------------------------------------------------ time and logging
+    def now(self) -> float:
+        return time.time() - self.options.epoch_s
+
+    def log(self, channel: str, payload: dict[str, Any]) -> None:
+        if self.recorder is not None:
+            self.recorder.write(channel, self.now(), payload)
+
+    def event(self, kind: str, text: str) -> None:
+        self.log(ch.EVENTS, {"stamp_s": self.now(), "kind": kind, "text": text})
+        print(f"[cinepilot {self.now():7.2f}] {kind}: {text}", flush=True)
+
+    # ----------------------------------------------------------------------------- run
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self.stop_event.set)
+        self.options.log_dir.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.recorder = FlightRecorder(self.options.log_dir / f"flight-{stamp}.mcap")
+        try:
+            await self._start(loop)
+            self.notifier.ready()
+            self.event("start", f"engagement {self.decision.state.value}: {self.decision.reason}")
+            self._spawn(self._input_loop())
+            self._spawn(self._mpc_loop())
+            self._spawn(self._stream_loop())
+            self._spawn(self._status_loop())
+            if self.options.autostart:
+                self._spawn(self._autostart())
+            if self.options.duration_s is not None:
+                self._spawn(self._stop_after(self.options.duration_s))
+            await self.stop_event.wait()
+        finally:
+            await self._shutdown()
+        return 0
+
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
+        task = asyncio.create_task(coro)
+        task.add_done_callback(self._task_done)
+        self._tasks.append(task)
+
+    def _task_done(self, task: asyncio.Task[None]) -> None:
+        if task.cancelled():
+            return
+        exc = task.exception()
+        if exc is not None:
+            # A task that dies takes the service down: systemd restarts it passive.
+            self.event("error", f"task {task.get_coro()!r} failed: {exc!r}")
+            self.stop_event.set()
+
+    async def _start(self, loop: asyncio.AbstractEventLoop) -> None:
+        pinned = PinnedLens() if self.options.baseline else None
+        # Building the NLP takes a moment; do it off the loop.
+        self.mpc = await loop.run_in_executor(
+            self._executor, lambda: CineMpc(self.mpc_settings, self.camera, pinned_lens=pinned)
+        )
+        v = self.config.vehicle
+        if v.backend == "mavsdk":
+            connection = v.mavsdk_address()
+        elif v.is_serial:
+            connection = f"{v.connection},{v.baud_rate}"
+        else:
+            connection = v.connection
+        settings = LinkSettings(
+            connection=connection,
+            flavour=v.autopilot,
+            target_system=v.target_system_id,
+            target_component=v.target_component_id,
+            source_system=v.system_id,
+            source_component=v.component_id,
+            signing_key_file=v.signing_key_file,
+            allow_flight_commands=bool(v.allow_arming or v.allow_takeoff or v.allow_mode_change),
+        )
+        try:
+            self.link = open_vehicle_link(v.backend, settings)
+            await self.link.start()
+        except (VehicleLinkError, OSError) as exc:
+            raise DaemonError(f"vehicle link {v.connection!r}: {exc}") from exc
+        z = self.config.zenoh
+        import zenoh
+
+        try:
+            zc = session_config(z.mode, z.listen, z.connect, z.multicast_scouting, z.config_file)
+            self.session = await loop.run_in_executor(None, zenoh.open, zc)
+            self.bus = ZenohBus(self.session, self.config.key_prefix())
+            self.bus.start(loop)
+        except (BusError, zenoh.ZError, OSError) as exc:
+            raise DaemonError(f"zenoh: {exc}") from exc
+
+    async def _stop_after(self, duration_s: float) -> None:
+        await asyncio.sleep(duration_s)
+        self.event("stop", f"duration {duration_s:.0f} s reached")
+        if self.options.land_at_end and self.config.vehicle.allow_mode_change and self.link:
+            with contextlib.suppress(VehicleLinkError):
+                result = await self.link.land()
+                self.event("land", result.describe())
+                await self._wait(lambda: not self._airborne(), 30.0)
+        self.stop_event.set()
+
+    async def _shutdown(self) -> None:
+        self.notifier.stopping()
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks.clear()
+        if self.link is not None:
+            if self.gimbal_controlled:
+                with contextlib.suppress(VehicleLinkError, asyncio.TimeoutError):
+                    await asyncio.wait_for(self.link.release_gimbal_control(), 2.0)
+            await self.link.close()
+        if self.bus is not None:
+            self.bus.close()
+        if self.session is not None:
+            self.session.close()
+        self._executor.shutdown(wait=True, cancel_futures=True)
+        self.event("exit", "stopped commanding, gimbal released, log flushed")
+        if self.recorder is not None:
+            self.recorder.close()
+
+    # --------------------------------------------------------------------------- inputs
+    async def _input_loop(self) -> None:
+        assert_bus = self.bus
+        if assert_bus is None:
+            raise DaemonError("bus not open")
+        while True:
+            sample = await assert_bus.next_sample()
+            kind, ident = assert_bus.classify(sample.key)
+            now = self.now()
+            if kind == "targets":
+                result = self.tracker.update_payload(sample.payload, now, expected_id=ident)
+                ok = result.reason is None
+                self.counters["tracks_accepted" if ok else "tracks_rejected"] += 1
+                if not ok:
+                    self._reject(f"target:{result.reason.value if result.reason else '?'}")
+            elif kind == "lens_state":
+                try:
+                    state = parse_lens_state(sample.payload)
+                except MessageError as exc:
+                    self._reject(f"lens:{exc.reason.value}")
+                    continue
+                if state.stamp_s > now + 0.2:
+                    self._reject("lens:future")
+                    continue
+                self.lens_state = state
+                self.counters["lens_states"] += 1
+                self.log(ch.INPUTS_LENS, {"stamp_s": state.stamp_s,
+                                          "focal_length_mm": state.focal_length_mm,
+                                          "focus_distance_m": state.focus_distance_m,
+                                          "f_number": state.f_number})  # fmt: skip
+            elif kind == "shot":
+                try:
+                    shots = parse_shot_message(sample.payload)
+                    config = self.config.replace_shots(dict(shots))
+                except (BusError, ConfigError) as exc:
+                    self._reject("shot:invalid")
+                    self.event("shot", f"rejected: {str(exc)[:300]}")
+                    continue
+                self.config = config
+                self.script = config.shot_script()
+                self.script_start_s = self.now()
+                self.event("shot", f"new shot script {self.script.name!r}")
+            else:
+                self._reject("unknown_key")
+
+    def _reject(self, reason: str) -> None:
+        self.rejects[reason] += 1
+        n = self.rejects[reason]
+        if n & (n - 1) == 0:  # 1, 2, 4, 8...: a rate-limited log line
+            self.event("reject", f"{reason} (x{n})")
+
+    # --------------------------------------------------------------------------- state
+    def _airborne(self) -> bool:
+        tel = self.link.telemetry if self.link else None
+        return bool(tel and tel.airborne)
+
+    def _state(self) -> tuple[FloatArray, float] | None:
+        """The MPC state from the latest telemetry, or None when it is not fresh."""
+        if self.link is None:
+            return None
+        tel = self.link.telemetry
+        lp, att, gim = tel.local_position, tel.attitude, tel.gimbal
+        if lp is None or att is None:
+            return None
+        if tel.now_s - lp.received_s > self.options.state_max_age_s:
+            return None
+        if gim is not None and gim.yaw_earth_rad is not None:
+            pitch, yaw = gim.pitch_rad, gim.yaw_earth_rad
+        else:
+            pitch, yaw = 0.0, att.yaw_rad
+        lens = self._lens_now()
+        x = model.DroneState(
+            np.array(lp.position_ned_m), np.array(lp.velocity_ned_m_s),
+            camera_rotation(0.0, pitch, yaw), *lens,
+        ).to_vector()  # fmt: skip
+        if not np.all(np.isfinite(x)):
+            return None
+        return x, self.now()
+
+    def _lens_now(self) -> tuple[float, float, float]:
+        fresh = self.lens_state is not None and (
+            self.now() - self.lens_state.stamp_s <= self.options.lens_max_age_s
+        )
+        if fresh and self.lens_state is not None:
+            s = self.lens_state
+            return s.focal_length_mm, s.focus_distance_m, s.f_number
+        # Lens telemetry lost: keep commanding from what was last commanded (flagged).
+        if self.last_lens_command is not None:
+            c = self.last_lens_command
+            return c.focal_length_mm, c.focus_distance_m, c.f_number
+        p = PinnedLens()
+        return p.focal_length_mm, p.focus_distance_m, p.f_number
+
+    @property
+    def lens_lost(self) -> bool:
+        return self.lens_state is None or (
+            self.now() - self.lens_state.stamp_s > self.options.lens_max_age_s
+        )
+
+    # ----------------------------------------------------------------------------- mpc
+    async def _mpc_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        dt = self.settings.dt_s
+        next_t = loop.time()
+        while True:
+            next_t += dt
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
+            if loop.time() - next_t > dt:
+                next_t = loop.time()  # fell behind (a long solve): do not burst
+            snap = self._state()
+            # On the ground the altitude floor makes every plan infeasible: nothing to solve.
+            if snap is None or self.mpc is None or not self._airborne():
+                continue
+            x, t = snap
+            await self._tick(loop, x, t)
+
+    async def _tick(self, loop: asyncio.AbstractEventLoop, x: FloatArray, t: float) -> None:
+        mpc = self.mpc
+        if mpc is None:
+            return
+        times = t + self.settings.dt_s * np.arange(1, self.settings.horizon + 1)
+        predictions = self.tracker.predict_all(times, t)
+        fresh = [p for p in predictions.values() if not p.stale]
+        self.targets_fresh = bool(fresh)
+        plan = self.follower.plan
+        predicted_cam = (
+            None if plan is None else np.array([plan.sample(tk)[0][model.P] for tk in times])
+        )
+        script_t0 = self.script_start_s if self.script_start_s is not None else t
+        try:
+            ref = horizon_reference(
+                self.script, script_start_s=script_t0, step_times_s=times, predictions=fresh,
+                camera_position_ned_m=x[model.P], camera=self.camera,
+                predicted_camera_positions_ned_m=predicted_cam,
+                focal_length_mm=float(x[model.FOCAL]),
+            )  # fmt: skip
+        except ValueError as exc:
+            self._reject("reference")
+            self.event("reference", str(exc)[:200])
+            return
+        result = await loop.run_in_executor(self._executor, mpc.solve, x, ref, t, plan)
+        self.last_mpc_tick_s = self.now()
+        self.last_plan_result = result
+        if result.stats is not None:
+            self.solve_ms.append(result.stats.solve_time_s * 1e3)
+        if isinstance(result, SolveFailure):
+            self.solve_failures += 1
+            self.counters[f"solve_{result.reason.value}"] += 1
+            new_plan = result.fallback
+        else:
+            new_plan = result
+            c = result.costs
+            self.log(ch.COSTS, {"stamp_s": t, "dof": c.dof, "image": c.image, "pose": c.pose,
+                                "total": c.total})  # fmt: skip
+        self.follower.update(new_plan, self.now())
+        self._log_plan(new_plan, result)
+
+    def _log_plan(self, plan: Plan, result: Plan | SolveFailure) -> None:
+        rpy = [list(camera_rpy(s[model.ROT].reshape(3, 3))) for s in plan.states]
+        body = {
+            "stamp_s": plan.stamp_s, "dt_s": plan.dt_s, "kind": plan.kind,
+            "position_ned_m": plan.states[:, model.P].tolist(),
+            "velocity_ned_m_s": plan.states[:, model.V].tolist(),
+            "camera_rpy_rad": rpy,
+            "focal_length_mm": plan.states[:, model.FOCAL].tolist(),
+            "focus_distance_m": plan.states[:, model.FOCUS].tolist(),
+            "f_number": plan.states[:, model.APERTURE].tolist(),
+            "solve_time_s": result.stats.solve_time_s if result.stats else None,
+            "success": not isinstance(result, SolveFailure),
+        }  # fmt: skip
+        self.log(ch.PLAN, body)
+        if self.bus is not None:
+            self.bus.publish_plan(body)
+
+    # -------------------------------------------------------------------------- stream
+    def _inputs(self) -> EngagementInputs:
+        tel = self.link.telemetry if self.link else None
+        plan = self.follower.plan
+        now = self.now()
+        plan_fresh = plan is not None and now < plan.end_s
+        return EngagementInputs(
+            link_alive=bool(self.link and self.link.link_alive),
+            guided=bool(tel and tel.flight_mode is FlightMode.GUIDED),
+            armed=bool(tel and tel.armed),
+            airborne=bool(tel and tel.airborne),
+            state_fresh=self._state() is not None,
+            targets_fresh=self.targets_fresh,
+            plan_fresh=plan_fresh,
+            plan_is_hold=plan is not None and plan.kind == "hold",
+        )
+
+    async def _stream_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.options.setpoint_hz
+        next_t = loop.time()
+        while True:
+            next_t += period
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
+            if loop.time() - next_t > period:
+                next_t = loop.time()
+            await self._stream_once()
+
+    async def _stream_once(self) -> None:
+        link = self.link
+        if link is None:
+            return
+        self.counters["stream_ticks"] += 1
+        if self.counters["stream_ticks"] % 2 == 0:
+            self._log_vehicle()
+        previous = self.decision
+        self.decision = decide(self._inputs())
+        if self.decision.state is not previous.state:
+            self.event("engagement", f"{previous.state.value} -> {self.decision.state.value}: "
+                       f"{self.decision.reason}")  # fmt: skip
+            await self._on_transition(previous, self.decision)
+        now = self.now()
+        state = self.decision.state
+        if state is Engagement.ENGAGED:
+            await self._send_vehicle(self.follower.vehicle_setpoint(now))
+            await self._send_gimbal(self.follower.gimbal_command(now))
+            await self._send_lens(self.follower.lens_setpoint(now))
+        elif state is Engagement.HOLDING:
+            if self.hold_setpoint is not None:
+                await self._send_vehicle(replace(self.hold_setpoint, stamp_s=now))
+            await self._hold_gimbal(now)
+            if self.last_lens_command is not None:
+                await self._send_lens(replace(self.last_lens_command, stamp_s=now,
+                                              focal_rate_mm_s=0.0, focus_rate_m_s=0.0,
+                                              f_number_rate_1_s=0.0))  # fmt: skip
+        elif state is Engagement.READY and self._px4_prestream(now):
+            sp = self._hold_here(now)
+            if sp is not None:
+                await self._send_vehicle(sp)
+
+    def _log_vehicle(self) -> None:
+        tel = self.link.telemetry if self.link else None
+        if tel is None or tel.local_position is None:
+            return
+        att, gim = tel.attitude, tel.gimbal
+        cam = (
+            [gim.roll_rad, gim.pitch_rad, gim.yaw_earth_rad]
+            if gim is not None and gim.yaw_earth_rad is not None
+            else None
+        )
+        self.log(ch.VEHICLE_STATE, {
+            "stamp_s": self.now(), "armed": tel.armed, "mode": tel.flight_mode.value,
+            "airborne": tel.airborne,
+            "position_ned_m": list(tel.local_position.position_ned_m),
+            "velocity_ned_m_s": list(tel.local_position.velocity_ned_m_s),
+            "attitude_rpy_rad": [att.roll_rad, att.pitch_rad, att.yaw_rad] if att else None,
+            "camera_rpy_rad": cam,
+        })  # fmt: skip
+
+    def _px4_prestream(self, now: float) -> bool:
+        # PX4 enters OFFBOARD only on a live stream; after the pilot left it, stop.
+        return (
+            self.config.vehicle.autopilot == "px4"
+            and now - self.left_guided_s > self.options.px4_takeover_lockout_s
+        )
+
+    def _hold_here(self, now: float) -> VehicleSetpoint | None:
+        tel = self.link.telemetry if self.link else None
+        if tel is None or tel.local_position is None or tel.attitude is None:
+            return None
+        p = np.array(tel.local_position.position_ned_m)
+        return VehicleSetpoint(now, p, np.zeros(3), np.zeros(3), tel.attitude.yaw_rad)
+
+    async def _on_transition(self, old: Decision, new: Decision) -> None:
+        now = self.now()
+        if new.state is Engagement.HOLDING:
+            self.hold_setpoint = self._hold_here(now)
+        if new.commands_vehicle and self.script_start_s is None:
+            self.script_start_s = now
+            self.event("shot", f"script {self.script.name!r} starts")
+        if old.commands_vehicle and not new.commands_vehicle:
+            # Pilot took over, link lost or disarmed: nothing more goes to the vehicle.
+            self.left_guided_s = now
+            if self.gimbal_controlled and self.link is not None:
+                self.gimbal_controlled = False
+                with contextlib.suppress(VehicleLinkError):
+                    await self.link.release_gimbal_control()
+        if new.commands_vehicle and not self.gimbal_controlled and self.link is not None:
+            with contextlib.suppress(VehicleLinkError):
+                result = await self.link.take_gimbal_control()
+                self.gimbal_controlled = result.accepted
+                self.event("gimbal", result.describe())
+
+    def _targets_now(self) -> list[FloatArray]:
+        now = self.now()
+        return [p.positions_ned_m[0] for p in self.tracker.predict_all([now], now).values()]
+
+    async def _send_vehicle(self, sp: VehicleSetpoint) -> None:
+        out, why = clamp_vehicle_setpoint(
+            sp, self.settings.safety, np.zeros(3), self._targets_now()
+        )
+        self.clamps.update(why)
+        if out is None or self.link is None:
+            return
+        await self.link.send_setpoint(out)
+        self.counters["setpoints_sent"] += 1
+        self.log(ch.COMMANDS_SETPOINT, {"stamp_s": out.stamp_s,
+                                        "position_ned_m": out.position_ned_m.tolist(),
+                                        "velocity_ned_m_s": out.velocity_ned_m_s.tolist(),
+                                        "acceleration_ned_m_s2": out.acceleration_ned_m_s2.tolist(),
+                                        "yaw_rad": out.yaw_rad})  # fmt: skip
+
+    async def _send_gimbal(self, cmd: GimbalCommand) -> None:
+        out, why = clamp_gimbal_command(cmd, self.settings.safety)
+        self.clamps.update(why)
+        if out is None or self.link is None:
+            return
+        await self.link.set_gimbal(out)
+        self.counters["gimbal_commands_sent"] += 1
+        self.log(ch.COMMANDS_GIMBAL, {"stamp_s": out.stamp_s, "pitch_rad": out.pitch_rad,
+                                      "yaw_rad": out.yaw_rad,
+                                      "pitch_rate_rad_s": out.pitch_rate_rad_s,
+                                      "yaw_rate_rad_s": out.yaw_rate_rad_s})  # fmt: skip
+
+    async def _hold_gimbal(self, now: float) -> None:
+        tel = self.link.telemetry if self.link else None
+        if tel is None or tel.gimbal is None or tel.gimbal.yaw_earth_rad is None:
+            return
+        await self._send_gimbal(GimbalCommand(now, tel.gimbal.pitch_rad, tel.gimbal.yaw_earth_rad,
+                                              0.0, 0.0))  # fmt: skip
+
+    async def _send_lens(self, cmd: LensSetpoint) -> None:
+        out, why = clamp_lens_setpoint(cmd, self.settings.lens)
+        self.clamps.update(why)
+        if out is None:
+            return
+        self.last_lens_command = out
+        backend = self.config.lens.backend
+        if backend == "zenoh" and self.bus is not None:
+            self.bus.publish_lens_command(LensCommand(
+                stamp_s=out.stamp_s, focal_length_mm=out.focal_length_mm,
+                focus_distance_m=out.focus_distance_m, f_number=out.f_number,
+                focal_rate_mm_s=out.focal_rate_mm_s, focus_rate_m_s=out.focus_rate_m_s,
+                f_number_rate_1_s=out.f_number_rate_1_s,
+            ))  # fmt: skip
+        elif backend == "mavlink_camera" and self.link is not None:
+            # Camera commands are acknowledged: a few per second, not the stream rate.
+            if self.counters["lens_ticks"] % 10 == 0:
+                await self.link.set_camera_zoom_focus(out.focal_length_mm, out.focus_distance_m)
+            self.counters["lens_ticks"] += 1
+        else:
+            return
+        self.counters["lens_commands_sent"] += 1
+        self.log(ch.COMMANDS_LENS, {"stamp_s": out.stamp_s, "focal_length_mm": out.focal_length_mm,
+                                    "focus_distance_m": out.focus_distance_m,
+                                    "f_number": out.f_number})  # fmt: skip
+
+    # -------------------------------------------------------------------------- status
+    def status(self) -> dict[str, Any]:
+        now = self.now()
+        tel = self.link.telemetry if self.link else None
+        solves = list(self.solve_ms)
+        result = self.last_plan_result
+        costs = (
+            {"dof": result.costs.dof, "image": result.costs.image, "pose": result.costs.pose,
+             "total": result.costs.total}
+            if isinstance(result, Plan) else None
+        )  # fmt: skip
+        targets = {}
+        for tid in self.tracker.target_ids:
+            targets[tid] = {"age_s": _f(self.tracker.age_s(tid, now)),
+                            "stale": self.tracker.is_stale(tid, now)}  # fmt: skip
+        return {
+            "stamp_s": now,
+            "engaged": self.decision.state is Engagement.ENGAGED,
+            "state": self.decision.state.value,
+            "reason": self.decision.reason,
+            "shot": self.script.name,
+            "link": {
+                "alive": bool(self.link and self.link.link_alive),
+                "heartbeat_age_s": _f(tel.heartbeat_age_s) if tel else None,
+                "mode": tel.flight_mode.value if tel else None,
+                "armed": bool(tel and tel.armed),
+                "airborne": bool(tel and tel.airborne),
+            },
+            "inputs": {
+                "targets": targets,
+                "lens_lost": self.lens_lost,
+                "bus_dropped": self.bus.dropped if self.bus else 0,
+            },
+            "rejects": dict(self.rejects),
+            "clamps": dict(self.clamps),
+            "solve": {
+                "last_ms": solves[-1] if solves else None,
+                "p99_ms": float(np.percentile(solves, 99)) if solves else None,
+                "failures": self.solve_failures,
+            },
+            "costs": costs,
+            "counters": dict(self.counters),
+        }
+
+    async def _status_loop(self) -> None:
+        period = 1.0 / self.options.status_hz
+        watchdog = self.notifier.watchdog_interval_s()
+        while True:
+            await asyncio.sleep(min(period, watchdog) if watchdog else period)
+            st = self.status()
+            if self.bus is not None:
+                self.bus.publish_status(st)
+            self.log(ch.STATUS, {"stamp_s": st["stamp_s"], "engaged": st["engaged"],
+                                 "reason": st["reason"], "state": st["state"]})  # fmt: skip
+            self.log(ch.HEALTH, {"stamp_s": st["stamp_s"], "inputs": st["inputs"],
+                                 "link": st["link"], "solve": st["solve"]})  # fmt: skip
+            self.notifier.status(f"{st['state']}: {st['reason']}")
+            # The watchdog is fed from the control loop's health, not from a timer.
+            if self.now() - self.last_mpc_tick_s < 5.0 * self.settings.dt_s + 1.0 or (
+                self._state() is None
+            ):
+                self.notifier.watchdog()
+            if self.recorder is not None:
+                self.recorder.flush_if_due()
+
+    # ---------------------------------------------------------------------- autostart
+    async def _wait(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            await asyncio.sleep(0.05)
+        return True
+
+    async def _retry(self, what: str, call: Callable[[], Awaitable[Any]], tries: int = 20) -> bool:
+        for _ in range(tries):
+            try:
+                result = await call()
+            except VehicleLinkError as exc:
+                self.event("autostart", f"{what}: {exc}")
+                await asyncio.sleep(0.5)
+                continue
+            if getattr(result, "accepted", False):
+                self.event("autostart", f"{what}: accepted")
+                return True
+            self.event("autostart", f"{what}: {result.describe()}")
+            await asyncio.sleep(0.5)
+        return False
+
+    async def _autostart(self) -> None:
+        """The simulator's way in: arm, take off, guided. Only where the config allows."""
+        link = self.link
+        v = self.config.vehicle
+        if link is None or not (v.allow_arming and v.allow_takeoff and v.allow_mode_change):
+            self.event("autostart", "not allowed by the config: waiting for the pilot")
+            return
+        await self._wait(lambda: link.link_alive and link.telemetry.local_position is not None, 30)
+        px4 = v.autopilot == "px4"
+        if not px4:
+            await self._retry("guided mode", link.set_guided_mode)
+        await self._retry("arm", link.arm)
+        await self._retry("takeoff", lambda: link.takeoff(v.takeoff_altitude_m))
+        reached = await self._wait(
+            lambda: (
+                link.telemetry.local_position is not None
+                and -link.telemetry.local_position.position_ned_m[2] > 0.9 * v.takeoff_altitude_m
+            ),
+            60.0,
+        )
+        self.event("autostart", f"takeoff altitude {'reached' if reached else 'not reached'}")
+        if px4:
+            # Setpoints are streaming (READY on PX4), so OFFBOARD will be accepted.
+            await asyncio.sleep(1.5)
+            await self._retry("offboard", link.set_guided_mode)
+
+
+def hold_plan_from(x: FloatArray, now_s: float, settings: Any) -> Plan:
+    return hold_plan(
+        x, now_s, settings.dt_s, settings.horizon, settings.safety.max_acceleration_m_s2
+    )
+
+
+def status_json(status: dict[str, Any]) -> str:
+    return json.dumps(status)

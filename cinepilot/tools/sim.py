@@ -1,0 +1,244 @@
+"""``cinepilot sim``: the whole system on this machine, over real loopback sockets.
+
+Three processes besides this one: the mock vehicle (MAVLink over UDP on 127.0.0.1), the
+world (the scene's noisy tracks and the simulated lens on Zenoh) and the daemon itself,
+``cinepilot run``, unchanged, with the simulator's config (which allows it to arm, take
+off and switch to the guided mode). It flies the shot script, lands, and writes the
+flight log, the plots, rendered frames and ``summary.json`` into the folder it names.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+FAULTS = ("heartbeat_loss", "pilot_takeover", "disarm", "packet_loss", "target_stale",
+          "bad_payloads", "lens_silence", "flood")  # fmt: skip
+_VEHICLE_FAULTS = {"heartbeat_loss", "pilot_takeover", "disarm", "packet_loss"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=45.0, help="seconds of shot script")
+    parser.add_argument("--out", type=Path, default=None, help="output folder")
+    parser.add_argument("--backend", choices=("pymavlink", "mavsdk"), default=None)
+    parser.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None)
+    parser.add_argument("--baseline", action="store_true", help="fly the paper's baseline")
+    parser.add_argument("--inject", action="append", default=[], metavar="FAULT@T",
+                        help="inject a fault T s into the shot: " + ", ".join(FAULTS))  # fmt: skip
+    parser.add_argument("-c", "--config", default="sim", help="config file or shipped name")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scene's noise")
+    parser.add_argument("--no-frames", action="store_true", help="skip the rendered frames")
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _sim_config_text(text: str, udp_port: int, zenoh_port: int, backend: str | None,
+                     autopilot: str | None) -> str:  # fmt: skip
+    """The sim config with this run's loopback ports (and backend/autopilot if given)."""
+    text = re.sub(r'(?m)^connection\s*=\s*"[^"]*"', f'connection = "udpin:127.0.0.1:{udp_port}"',
+                  text, count=1)  # fmt: skip
+    text = re.sub(r"(?m)^listen\s*=\s*\[[^\]]*\]", f'listen = ["tcp/127.0.0.1:{zenoh_port}"]',
+                  text, count=1)  # fmt: skip
+    if backend:
+        text = re.sub(r'(?m)^backend\s*=\s*"(pymavlink|mavsdk)"', f'backend = "{backend}"', text,
+                      count=1)  # fmt: skip
+    if autopilot:
+        text = re.sub(r'(?m)^autopilot\s*=\s*"[^"]*"', f'autopilot = "{autopilot}"', text, count=1)
+    return text
+
+
+def _parse_faults(specs: list[str]) -> list[tuple[str, float]]:
+    out = []
+    for spec in specs:
+        kind, _, at = spec.partition("@")
+        if kind not in FAULTS or not at:
+            raise SystemExit(f"cinepilot sim: --inject {spec!r}: use FAULT@SECONDS, FAULT in "
+                             f"{', '.join(FAULTS)}")  # fmt: skip
+        out.append((kind, float(at)))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from cinepilot.adapters.zenoh_session import free_tcp_port
+    from cinepilot.config.loader import load_config
+    from cinepilot.config.shipped import shipped_config_path
+
+    faults = _parse_faults(args.inject)
+    out = args.out or Path("cinepilot-runs") / f"sim-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"cinepilot sim: writing into {out}", flush=True)
+    src = Path(args.config) if Path(args.config).exists() else shipped_config_path(args.config)
+    udp_port, zenoh_port = _free_udp_port(), free_tcp_port()
+    cfg_path = out / "sim-config.toml"
+    cfg_path.write_text(_sim_config_text(src.read_text(), udp_port, zenoh_port, args.backend,
+                                         args.autopilot))  # fmt: skip
+    config = load_config(cfg_path)
+    epoch = time.time()
+    py = sys.executable
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    setup_s = 12.0  # takeoff and engagement before the script runs
+    vehicle_cmd = [py, "-m", "sitl.run", "vehicle", "--flavour", config.vehicle.autopilot,
+                   "--gcs-port", str(udp_port)]  # fmt: skip
+    world_cmd = [py, "-m", "sitl.run", "world", "--zenoh-port", str(zenoh_port),
+                 "--epoch-s", repr(epoch), "--prefix", config.key_prefix(),
+                 "--seed", str(args.seed)]  # fmt: skip
+    for kind, at in faults:
+        target = vehicle_cmd if kind in _VEHICLE_FAULTS else world_cmd
+        target += ["--inject", f"{kind}@{at + setup_s}"]
+    daemon_cmd = [py, "-m", "cinepilot", "run", "-c", str(cfg_path), "--epoch-s", repr(epoch),
+                  "--duration-s", str(args.duration + setup_s), "--autostart", "--land-at-end",
+                  "--log-dir", str(out)]  # fmt: skip
+    if args.baseline:
+        daemon_cmd.append("--baseline")
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = []
+    try:
+        for name, cmd in (("vehicle", vehicle_cmd), ("daemon", daemon_cmd), ("world", world_cmd)):
+            log = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
+            logs.append(log)
+            procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env))
+        daemon = procs[1]
+        _follow(out / "daemon.log", daemon, args.duration + setup_s + 60.0)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        for log in logs:
+            log.close()
+    summary = summarise(out, config, args.seed, faults, not args.no_frames, args.baseline)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps({k: v for k, v in summary.items() if k != "sequences"}, indent=2))
+    print(f"cinepilot sim: done; flight log, plots, frames and summary.json in {out}")
+    return 0 if procs[1].returncode == 0 else 1
+
+
+def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """Echo the daemon's progress lines until it exits."""
+    deadline = time.monotonic() + timeout_s
+    pos = 0
+    while True:
+        done = proc.poll() is not None
+        if path.exists():
+            with open(path, "rb") as f:
+                f.seek(pos)
+                chunk = f.read()
+                pos += len(chunk)
+            for line in chunk.decode(errors="replace").splitlines():
+                if line.startswith("[cinepilot"):
+                    print("  " + line, flush=True)
+        if done:
+            return
+        if time.monotonic() > deadline:
+            proc.send_signal(signal.SIGTERM)
+            return
+        time.sleep(0.5)
+
+
+def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]],
+              frames: bool, baseline: bool) -> dict[str, Any]:  # fmt: skip
+    import numpy as np
+
+    from cinepilot.evaluation.from_log import flight_from_log, read_contents
+    from cinepilot.evaluation.metrics import sequence_metrics
+    from cinepilot.recorder import channels as ch
+    from sitl.scene import Scene
+
+    logs = sorted(
+        p for p in out.glob("flight-*.mcap") if re.fullmatch(r"flight-[\d-]+\.mcap", p.name)
+    )
+    if not logs:
+        return {"error": "no flight log written"}
+    contents = read_contents(logs[-1])
+    status = contents.channel(ch.STATUS)
+    start = contents.script_start_s()
+    stops = [t for t, e in contents.channel(ch.EVENTS) if e.get("kind") == "stop"]
+    stop = stops[0] if stops else math.inf
+    window = [s for t, s in status if start is not None and start <= t <= stop]
+    engaged = sum(1 for s in window if s.get("engaged")) / len(window) if window else 0.0
+    plans = [p for _, p in contents.channel(ch.PLAN)]
+    solve_ms = [p["solve_time_s"] * 1e3 for p in plans if p.get("solve_time_s") is not None]
+    scene = Scene(scenario="park", seed=seed)
+    dmin = float("inf")
+    for _t, vs in contents.channel(ch.VEHICLE_STATE):
+        if not vs.get("airborne"):
+            continue
+        pos = np.array(vs["position_ned_m"])
+        for truth in scene.truth(float(vs["stamp_s"])).values():
+            dmin = min(dmin, float(np.linalg.norm(pos - truth.position_ned_m)))
+    flight = flight_from_log(contents, config, scene, "baseline" if baseline else "cinempc")
+    camera = config.camera_model()
+    sequences = {}
+    flown_s = (stop - start) if start is not None else 0.0
+    for seq in config.shot_script().sequences:
+        end = seq.end_s if np.isfinite(seq.end_s) else seq.start_s + 15.0
+        # Only sequences flown to their end are scored (their second half is the metric).
+        if end <= flown_s + 1e-6:
+            sequences[seq.name] = sequence_metrics(flight, camera, seq.start_s, end).as_dict()
+    files = _plots_and_frames(out, config, flight, sequences, frames, seed)
+    return {
+        "engaged_fraction": round(engaged, 4),
+        "setpoints_sent": len(contents.channel(ch.COMMANDS_SETPOINT)),
+        "gimbal_commands_sent": len(contents.channel(ch.COMMANDS_GIMBAL)),
+        "lens_commands_sent": len(contents.channel(ch.COMMANDS_LENS)),
+        "solve_p99_ms": round(float(np.percentile(solve_ms, 99)), 2) if solve_ms else None,
+        "solve_failures": sum(1 for p in plans if not p.get("success", True)),
+        "min_target_distance_m": round(dmin, 3) if np.isfinite(dmin) else None,
+        "faults_injected": [f"{k}@{t}" for k, t in faults],
+        "flight_log": str(logs[-1]),
+        "files": files,
+        "sequences": sequences,
+    }
+
+
+def _plots_and_frames(out: Path, config: Any, flight: Any, sequences: dict[str, Any],
+                      frames: bool, seed: int) -> list[str]:  # fmt: skip
+    """The paper's plots for the sequences flown, and a contact sheet of what the camera saw."""
+    from cinepilot.evaluation import plots
+    from cinepilot.evaluation.frames import render_tick
+    from cinepilot.evaluation.offline import park_scene
+    from sitl.renderer import contact_sheet, save_png
+
+    files: list[str] = []
+    if not flight.ticks:
+        return files
+    camera = config.camera_model()
+    for seq in config.shot_script().sequences:
+        if seq.name not in sequences:
+            continue
+        if seq.name.startswith("seq3"):
+            path = plots.plot_depth_of_field(flight, None, camera, seq.start_s, seq.end_s,
+                                             out / f"{seq.name}.png")  # fmt: skip
+            files.append(str(path))
+        elif seq.name.startswith("seq5"):
+            files.append(str(plots.plot_composition(flight, None, camera, seq.start_s, seq.end_s,
+                                                    out / f"{seq.name}.png")))  # fmt: skip
+        elif seq.name.startswith("seq2"):
+            files.append(str(plots.plot_relative_pose(flight, None, seq.start_s, seq.end_s,
+                                                      out / f"{seq.name}.png")))  # fmt: skip
+    if frames:
+        props = park_scene(config, seed).static_objects()
+        picks = flight.ticks[:: max(1, len(flight.ticks) // 8)][:8]
+        images = [render_tick(config, tick, props) for tick in picks]
+        sheet = out / "frames.png"
+        save_png(contact_sheet(images, 2, [f"t = {t.t_s:.1f} s" for t in picks]), sheet)
+        files.append(str(sheet))
+    return files
