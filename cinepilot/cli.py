@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("cinepilot.tools.bench", "solve-time benchmark of the MPC, fatrop vs Ipopt"),
     "check": ("cinepilot.config.check", "validate a config and print the resolved timeline"),
     "evaluate": ("cinepilot.tools.evaluate", "the paper's sequences, CineMPC vs baseline, offline"),
+    "report": ("cinepilot.tools.report", "metrics and plots of a flight log"),
 }
 
 

@@ -40,7 +40,6 @@ from cinepilot.adapters.vehicle import (
     CommandResult,
     CommandTimeoutError,
     GeoPoint,
-    GimbalAttitude,
     GimbalManagerInformation,
     GimbalManagerStatus,
     GlobalPosition,
@@ -58,10 +57,10 @@ from cinepilot.adapters.vehicle import (
     check_setpoint,
     decode_flight_mode,
     euler_from_quaternion,
+    gimbal_attitude_from_status,
     gimbal_rate_command,
     load_signing_key,
     require_finite,
-    wrap_pi,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
@@ -341,37 +340,10 @@ class MavlinkLink(VehicleLink):
         info = self._t.gimbal_manager
         if info is not None and info.gimbal_device_id not in (0, device):
             return  # another gimbal than the one the manager reports
-        q = list(msg.q)
-        if not all(math.isfinite(v) for v in q):
-            return
-        roll, pitch, yaw = euler_from_quaternion(q)
-        flags = int(msg.flags)
-        if flags & mav.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
-            earth = True
-        elif flags & mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
-            earth = False
-        else:
-            # Devices older than the frame flags: yaw lock means an earth-frame yaw.
-            earth = bool(flags & mav.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
         vehicle_yaw = self._t.attitude.yaw_rad if self._t.attitude is not None else None
-        if earth:
-            yaw_earth: float | None = yaw
-            yaw_body = None if vehicle_yaw is None else wrap_pi(yaw - vehicle_yaw)
-        else:
-            yaw_body = yaw
-            yaw_earth = None if vehicle_yaw is None else wrap_pi(yaw + vehicle_yaw)
-        self._set(
-            gimbal=GimbalAttitude(
-                received_s=now,
-                gimbal_device_id=device,
-                roll_rad=roll,
-                pitch_rad=pitch,
-                yaw_earth_rad=yaw_earth,
-                yaw_body_rad=yaw_body,
-                yaw_in_earth_frame=earth,
-                flags=flags,
-            )
-        )
+        attitude = gimbal_attitude_from_status(now, device, msg.q, int(msg.flags), vehicle_yaw)
+        if attitude is not None:
+            self._set(gimbal=attitude)
 
     def _on_gimbal_manager_info(self, msg: Any, now: float) -> None:
         self._set(

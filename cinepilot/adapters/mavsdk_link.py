@@ -53,11 +53,13 @@ from cinepilot.adapters.vehicle import (
     NonFiniteValueError,
     SigningNotSupportedError,
     VehicleLink,
+    VehicleLinkError,
     VehicleTelemetry,
     check_gimbal_command,
     check_lens,
     check_setpoint,
     decode_flight_mode,
+    gimbal_attitude_from_status,
     gimbal_rate_command,
     require_finite,
     wrap_pi,
@@ -99,6 +101,7 @@ class MavsdkLink(VehicleLink):
 
     def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
         super().__init__(settings, clock)
+        self._takeoff_altitude_error: str | None = None
         if settings.signing_key_file is not None:
             raise SigningNotSupportedError(
                 "the MAVSDK backend cannot sign MAVLink 2 traffic; use backend 'pymavlink'"
@@ -169,6 +172,13 @@ class MavsdkLink(VehicleLink):
             ("gimbal", gim.subscribe_attitude(), self._on_gimbal_attitude),
             ("gimbal-control", gim.subscribe_control_status(), self._on_gimbal_control),
             ("acks", direct.subscribe_message("COMMAND_ACK"), self._on_ack),
+            # The gimbal plugin reports nothing for a mount on the autopilot's own component
+            # (ArduPilot): the raw status fills in then.
+            (
+                "gimbal-device",
+                direct.subscribe_message("GIMBAL_DEVICE_ATTITUDE_STATUS"),
+                self._on_gimbal_device,
+            ),
         ]
         for name, stream, apply in follow:
             self._spawn(self._follow(stream, apply), name)
@@ -222,6 +232,20 @@ class MavsdkLink(VehicleLink):
                 await request(rate)
             except MavsdkError:
                 continue  # the default rate then; telemetry still flows
+        # The gimbal's attitude is not a telemetry-plugin stream: ask for it like the
+        # pymavlink backend does, from the autopilot, else from the gimbal device.
+        interval_us = 1e6 / fast
+        gimbal_status_id = 285.0  # GIMBAL_DEVICE_ATTITUDE_STATUS
+        for component in (self.settings.target_component, self.settings.gimbal_component):
+            self._bump("stream_requests")
+            try:
+                result = await self.command(
+                    511, (gimbal_status_id, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0), component
+                )
+            except VehicleLinkError:
+                continue
+            if result.accepted:
+                break
 
     def _plugin(self, name: str) -> Any:
         if self._system is None or self._closed:
@@ -332,15 +356,25 @@ class MavsdkLink(VehicleLink):
 
     def _on_gimbal_attitude(self, a: Any, now: float) -> None:
         north, forward = a.euler_angle_north, a.euler_angle_forward
-        if not (math.isfinite(north.pitch_deg) and math.isfinite(north.yaw_deg)):
+        yaw_north_deg = north.yaw_deg
+        if not math.isfinite(yaw_north_deg) and math.isfinite(forward.yaw_deg):
+            # A device reporting in the vehicle frame (ArduPilot): MAVSDK leaves the north
+            # angles unset, so add the vehicle's own yaw.
+            att = self._t.attitude
+            if att is None:
+                return
+            yaw_north_deg = math.degrees(att.yaw_rad) + forward.yaw_deg
+        pitch_deg = north.pitch_deg if math.isfinite(north.pitch_deg) else forward.pitch_deg
+        roll_deg = north.roll_deg if math.isfinite(north.roll_deg) else forward.roll_deg
+        if not (math.isfinite(pitch_deg) and math.isfinite(yaw_north_deg)):
             return
         self._set(
             gimbal=GimbalAttitude(
                 received_s=now,
                 gimbal_device_id=int(a.gimbal_id),
-                roll_rad=math.radians(north.roll_deg),
-                pitch_rad=math.radians(north.pitch_deg),
-                yaw_earth_rad=wrap_pi(math.radians(north.yaw_deg)),
+                roll_rad=math.radians(roll_deg if math.isfinite(roll_deg) else 0.0),
+                pitch_rad=math.radians(pitch_deg),
+                yaw_earth_rad=wrap_pi(math.radians(yaw_north_deg)),
                 yaw_body_rad=(
                     wrap_pi(math.radians(forward.yaw_deg))
                     if math.isfinite(forward.yaw_deg)
@@ -350,6 +384,24 @@ class MavsdkLink(VehicleLink):
                 flags=0,
             )
         )
+
+    def _on_gimbal_device(self, msg: Any, now: float) -> None:
+        if msg.system_id != self.settings.target_system:
+            return
+        gim = self._t.gimbal
+        if gim is not None and now - gim.received_s < 0.5 and gim.flags == 0:
+            return  # the gimbal plugin is reporting: keep its resolved angles
+        fields = json.loads(msg.fields_json)
+        att = self._t.attitude
+        attitude = gimbal_attitude_from_status(
+            now,
+            int(fields.get("gimbal_device_id", 0)) or int(msg.component_id),
+            [float(v) for v in fields.get("q", ())],
+            int(fields.get("flags", 0)),
+            att.yaw_rad if att is not None else None,
+        )
+        if attitude is not None:
+            self._set(gimbal=attitude)
 
     def _on_gimbal_control(self, c: Any, now: float) -> None:
         self._set(
@@ -587,7 +639,14 @@ class MavsdkLink(VehicleLink):
         action = self._plugin("action")
 
         async def go() -> None:
-            await action.set_takeoff_altitude(altitude_m)
+            # The altitude is a parameter (MIS_TAKEOFF_ALT); an autopilot without parameter
+            # support refuses it, and the takeoff then climbs to its default altitude.
+            from mavsdk.asyncio.plugins.action import ActionError
+
+            try:
+                await action.set_takeoff_altitude(altitude_m)
+            except ActionError as exc:
+                self._takeoff_altitude_error = str(exc)
             await action.takeoff()
 
         return await self._plugin_call(

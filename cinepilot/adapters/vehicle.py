@@ -558,6 +558,48 @@ def gimbal_rate_command(
     return clamp(pitch_rate), clamp(yaw_rate)
 
 
+GIMBAL_DEVICE_FLAGS_YAW_LOCK = 16
+GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME = 32
+GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME = 64
+
+
+def gimbal_attitude_from_status(
+    received_s: float,
+    device_id: int,
+    q_wxyz: Sequence[float],
+    flags: int,
+    vehicle_yaw_rad: float | None,
+) -> GimbalAttitude | None:
+    """GIMBAL_DEVICE_ATTITUDE_STATUS (quaternion + flags) as earth-frame camera angles."""
+    q = list(q_wxyz)
+    if len(q) != 4 or not all(math.isfinite(v) for v in q):
+        return None
+    roll, pitch, yaw = euler_from_quaternion(q)
+    if flags & GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
+        earth = True
+    elif flags & GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
+        earth = False
+    else:
+        # Devices older than the frame flags: yaw lock means an earth-frame yaw.
+        earth = bool(flags & GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+    if earth:
+        yaw_earth: float | None = yaw
+        yaw_body = None if vehicle_yaw_rad is None else wrap_pi(yaw - vehicle_yaw_rad)
+    else:
+        yaw_body = yaw
+        yaw_earth = None if vehicle_yaw_rad is None else wrap_pi(yaw + vehicle_yaw_rad)
+    return GimbalAttitude(
+        received_s=received_s,
+        gimbal_device_id=device_id,
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_earth_rad=yaw_earth,
+        yaw_body_rad=yaw_body,
+        yaw_in_earth_frame=earth,
+        flags=flags,
+    )
+
+
 def check_setpoint(setpoint: VehicleSetpoint) -> tuple[Vec3, Vec3, Vec3, float]:
     """Validated (position, velocity, acceleration, yaw) of a setpoint."""
     what = "vehicle setpoint"

@@ -7,6 +7,8 @@ its acceleration limit while the gimbal and the lens hold still.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from cinepilot.control.plan import Plan
@@ -33,11 +35,13 @@ def hold_plan(
 def continue_plan(previous: Plan, now_s: float, horizon: int, max_acceleration_m_s2: float) -> Plan:
     """The rest of ``previous`` from ``now_s`` on, then braking: always ``horizon`` steps."""
     x_now, _ = previous.sample(now_s)
-    if now_s >= previous.end_s:
+    source_end = previous.end_s if previous.kind == "mpc" else previous.source_end_s
+    if source_end is None or now_s >= source_end or now_s >= previous.end_s:
         return hold_plan(x_now, now_s, previous.dt_s, horizon, max_acceleration_m_s2)
-    return _rollout(
+    plan = _rollout(
         x_now, now_s, previous.dt_s, horizon, max_acceleration_m_s2, previous, kind="previous"
     )
+    return replace(plan, source_end_s=source_end)
 
 
 def _rollout(

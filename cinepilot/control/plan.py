@@ -49,6 +49,9 @@ class Plan:
     costs: CostBreakdown = field(default_factory=CostBreakdown)
     stats: SolveStats | None = None
     kind: str = "mpc"  # "mpc", "previous" (rest of an earlier plan), "hold"
+    #: End of the last solved plan this one descends from (a "previous" plan replays it,
+    #: then brakes); None for a hold. Past it, a fallback is a hold.
+    source_end_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.states.ndim != 2 or self.states.shape[1] != model.NX:

@@ -34,6 +34,11 @@ def _clip_norm(v: FloatArray, limit: float) -> tuple[FloatArray, bool]:
     return v * (limit / n), True
 
 
+def _without_outward(vec: FloatArray, direction: FloatArray) -> FloatArray:
+    out = float(np.dot(vec, direction))
+    return vec - out * direction if out > 0.0 else vec
+
+
 def clamp_vehicle_setpoint(
     sp: VehicleSetpoint,
     limits: SafetyLimits,
@@ -46,7 +51,16 @@ def clamp_vehicle_setpoint(
         return None, ("non_finite",)
     reasons: list[str] = []
     p = np.array(sp.position_ned_m, dtype=float)
+    v = np.array(sp.velocity_ned_m_s, dtype=float)
+    a = np.array(sp.acceleration_ned_m_s2, dtype=float)
     home = np.asarray(home_ned_m, dtype=float)
+
+    def stop_along(direction: FloatArray) -> None:
+        # At a limit, a velocity or acceleration feed-forward still pointing out of the
+        # allowed set would carry the vehicle past the clamped position: remove it.
+        nonlocal v, a
+        v, a = _without_outward(v, direction), _without_outward(a, direction)
+
     # Min distance first, then the fence and altitude: those must win if they conflict.
     for t in targets_ned_m:
         t = np.asarray(t, dtype=float)
@@ -57,25 +71,31 @@ def clamp_vehicle_setpoint(
         if n < limits.min_target_distance_m:
             direction = d / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
             p = t + direction * limits.min_target_distance_m
+            stop_along(-direction)
             reasons.append("min_target_distance")
     horizontal = p[0:2] - home[0:2]
     r = float(np.linalg.norm(horizontal))
     if r > limits.geofence_radius_m:
         p[0:2] = home[0:2] + horizontal * (limits.geofence_radius_m / r)
+        stop_along(np.array([horizontal[0] / r, horizontal[1] / r, 0.0]))
         reasons.append("geofence")
     down_low = home[2] - limits.altitude_m.high
     down_high = home[2] - limits.altitude_m.low
-    if not (down_low <= p[2] <= down_high):
-        p[2] = min(max(p[2], down_low), down_high)
+    if p[2] < down_low:
+        p[2] = down_low
+        stop_along(np.array([0.0, 0.0, -1.0]))
         reasons.append("altitude")
-    v, cut_v = _clip_norm(np.array(sp.velocity_ned_m_s, dtype=float), limits.max_speed_m_s)
+    elif p[2] > down_high:
+        p[2] = down_high
+        stop_along(np.array([0.0, 0.0, 1.0]))
+        reasons.append("altitude")
+    v, cut_v = _clip_norm(v, limits.max_speed_m_s)
     if cut_v:
         reasons.append("speed")
-    a = np.clip(
-        sp.acceleration_ned_m_s2, -limits.max_acceleration_m_s2, limits.max_acceleration_m_s2
-    )
-    if not np.array_equal(a, sp.acceleration_ned_m_s2):
+    clipped = np.clip(a, -limits.max_acceleration_m_s2, limits.max_acceleration_m_s2)
+    if not np.array_equal(clipped, a):
         reasons.append("acceleration")
+    a = clipped
     yaw = math.remainder(sp.yaw_rad, 2.0 * math.pi)
     # The vehicle yaws to carry the camera: its rate is bounded by the camera's.
     w = limits.max_gimbal_rate_rad_s

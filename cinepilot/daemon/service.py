@@ -95,14 +95,16 @@ class Daemon:
         self.config = config
         self.options = options
         self.settings = config.mpc_settings()
-        # The plan keeps a margin beyond the minimum target distance: the vehicle tracks its
-        # setpoints with a lag and the targets are estimates. The clamp keeps the limit.
+        # The plan keeps a margin inside the minimum target distance and the geofence: the
+        # vehicle tracks its setpoints with a lag and the targets are estimates. The clamp
+        # before every send keeps the limits themselves.
         safety = self.settings.safety
         self.mpc_settings = replace(
             self.settings,
             safety=replace(
                 safety,
                 min_target_distance_m=safety.min_target_distance_m + options.distance_margin_m,
+                geofence_radius_m=max(safety.geofence_radius_m - options.distance_margin_m, 1.0),
             ),
         )
         self.camera = config.camera_model()
@@ -708,13 +710,16 @@ class Daemon:
             await self._retry("guided mode", link.set_guided_mode)
         await self._retry("arm", link.arm)
         await self._retry("takeoff", lambda: link.takeoff(v.takeoff_altitude_m))
-        reached = await self._wait(
-            lambda: (
-                link.telemetry.local_position is not None
-                and -link.telemetry.local_position.position_ned_m[2] > 0.9 * v.takeoff_altitude_m
-            ),
-            60.0,
-        )
+
+        def climbed() -> bool:
+            # At the asked altitude, or settled at the autopilot's own takeoff altitude.
+            lp = link.telemetry.local_position
+            if lp is None:
+                return False
+            alt, vz = -lp.position_ned_m[2], lp.velocity_ned_m_s[2]
+            return alt > 0.9 * v.takeoff_altitude_m or (alt > 1.5 and abs(vz) < 0.1)
+
+        reached = await self._wait(climbed, 60.0)
         self.event("autostart", f"takeoff altitude {'reached' if reached else 'not reached'}")
         if px4:
             # Setpoints are streaming (READY on PX4), so OFFBOARD will be accepted.

@@ -38,6 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--horizons", default=",".join(map(str, HORIZONS)), help="comma-separated horizons"
     )
+    parser.add_argument(
+        "--daemon",
+        action="store_true",
+        help="instead: the daemon in cinepilot sim (setpoint jitter, latency, CPU, RSS)",
+    )
 
 
 @dataclass(frozen=True)
@@ -279,6 +284,10 @@ def benchmark(
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.daemon:
+        from cinepilot.tools.bench_daemon import run_daemon_bench
+
+        return run_daemon_bench(args)
     horizons = tuple(int(h) for h in str(args.horizons).split(",") if h.strip())
     n_solves = 60 if args.quick else 300
     t0 = time.perf_counter()
