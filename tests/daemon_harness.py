@@ -55,6 +55,7 @@ class System:
     lens: LensSim
     lens_node: LensNode
     log_dir: Path
+    session: object = None
     tasks: list[asyncio.Task[object]] = field(default_factory=list)
 
     async def wait(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> float:
@@ -102,7 +103,7 @@ async def flying_system(tmp_path: Path, autopilot: str = "ardupilot",
     lens = LensSim(initial=LensState(clock(), 35.0, 5.0, 4.0))
     lens_node = LensNode(session, lens, prefix=config.key_prefix(), clock=clock)
     stop_world = asyncio.Event()
-    system = System(daemon, vehicle, scene, scene_node, lens, lens_node, tmp_path)
+    system = System(daemon, vehicle, scene, scene_node, lens, lens_node, tmp_path, session)
     daemon_task = asyncio.create_task(daemon.run())
     system.tasks = [
         daemon_task,
