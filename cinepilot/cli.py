@@ -14,6 +14,7 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("cinepilot.tools.run", "the service: fly the shot script on a vehicle"),
     "sim": ("cinepilot.tools.sim", "the whole system on this machine: mock vehicle, scene, lens"),
+    "chaos": ("cinepilot.tools.chaos", "the simulator under a seeded schedule of every fault"),
     "dof": ("cinepilot.tools.dof", "depth-of-field calculator (thin lens)"),
     "bench": ("cinepilot.tools.bench", "solve-time benchmark of the MPC, fatrop vs Ipopt"),
     "check": ("cinepilot.config.check", "validate a config and print the resolved timeline"),

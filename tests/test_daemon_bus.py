@@ -15,7 +15,7 @@ else:  # pragma: no cover - Python 3.10
 
 from cinepilot.adapters.zenoh_bus import SHOT_SCHEMA, STATUS_SCHEMA
 from cinepilot.config.shipped import shipped_config_path
-from tests.daemon_harness import flying_system
+from sitl.system import flying_system
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -18,7 +18,7 @@ import pytest
 
 from cinepilot.daemon.engagement import Engagement
 from cinepilot.recorder.mcap_log import read_flight
-from tests.daemon_harness import flying_system
+from sitl.system import flying_system
 
 pytestmark = pytest.mark.timeout(180)
 

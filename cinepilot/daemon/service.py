@@ -210,6 +210,8 @@ class Daemon:
             source_component=v.component_id,
             signing_key_file=v.signing_key_file,
             allow_flight_commands=bool(v.allow_arming or v.allow_takeoff or v.allow_mode_change),
+            # The link adds angle feedback to the planned rates: it must respect the limit too.
+            gimbal_max_rate_rad_s=self.settings.safety.max_gimbal_rate_rad_s,
         )
         try:
             self.link = open_vehicle_link(v.backend, settings)

@@ -1,4 +1,4 @@
-"""The whole system in one process for fault tests: mock vehicle, scene, lens, daemon.
+"""The whole system in one process: mock vehicle, scene, lens and the daemon, on loopback.
 
 Everything real and on loopback: the mock vehicle on a UDP socket, a Zenoh session for the
 world connected to the daemon's own, the daemon unchanged. Faults are injected through
@@ -12,7 +12,7 @@ import contextlib
 import re
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,9 +81,12 @@ class System:
 
 
 @contextlib.asynccontextmanager
-async def flying_system(tmp_path: Path, autopilot: str = "ardupilot",
-                        extra: Callable[[str], str] | None = None,
-                        options: dict[str, object] | None = None):  # type: ignore[no-untyped-def]  # fmt: skip
+async def flying_system(
+    tmp_path: Path,
+    autopilot: str = "ardupilot",
+    extra: Callable[[str], str] | None = None,
+    options: dict[str, object] | None = None,
+) -> AsyncIterator[System]:
     """A system that has taken off and engaged; torn down cleanly afterwards."""
     udp, zport = free_udp_port(), free_tcp_port()
     config = parse_config(sim_config_text(udp, zport, autopilot, extra))
