@@ -152,6 +152,10 @@ class VehicleConfig:
     copter: CopterLimits = field(default_factory=CopterLimits)
     gimbal: GimbalLimits = field(default_factory=GimbalLimits)
     lens: LensLimits = field(default_factory=LensLimits)
+    #: MAVLink 2 signing: with a 32-byte key the mock signs what it sends and drops
+    #: incoming messages that are not signed with it (unless unsigned ones are allowed).
+    signing_key: bytes | None = None
+    signing_allow_unsigned: bool = False
 
 
 @dataclass(frozen=True)
@@ -314,6 +318,8 @@ class MockVehicle:
         }
         self._parser = mav.MAVLink(None, srcSystem=SYSTEM_ID, srcComponent=AUTOPILOT_COMPID)
         self._parser.robust_parsing = True
+        if config.signing_key is not None:
+            self._setup_signing(config.signing_key, config.signing_allow_unsigned)
         self._boot_s = self._clock.now_s()
         self._sim_s = self._boot_s
         self._dt_s = 1.0 / config.physics_rate_hz
@@ -501,6 +507,24 @@ class MockVehicle:
                     self._sim_s = now  # far behind (debugger, overloaded CI): do not spiral
                 self._send_periodic()
                 self._link.flush_due(self._sim_s)
+
+    def _setup_signing(self, key: bytes, allow_unsigned: bool) -> None:
+        if len(key) != 32:
+            raise SitlError(f"signing key must be 32 bytes, got {len(key)}")
+        # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 (as mavutil does).
+        stamp = int((time.time() - 1420070400) * 100000)
+        for encoder in self._enc.values():
+            encoder.signing.secret_key = key
+            encoder.signing.sign_outgoing = True
+            encoder.signing.timestamp = stamp
+        self._parser.signing.secret_key = key
+        self._parser.signing.allow_unsigned_callback = lambda _mav, _msg_id: allow_unsigned
+
+    @property
+    def signature_rejects(self) -> int:
+        """Incoming messages dropped for a missing or wrong signature."""
+        sig = self._parser.signing
+        return int(sig.badsig_count + sig.reject_count)
 
     def _drain(self) -> None:
         while True:
