@@ -80,6 +80,8 @@ class DaemonOptions:
     lens_max_age_s: float = 1.0
     px4_takeover_lockout_s: float = 5.0
     distance_margin_m: float = 0.5
+    #: Print events on stdout (the service's journal); always in the flight log.
+    echo_events: bool = True
 
 
 class DaemonError(RuntimeError):
@@ -146,7 +148,8 @@ class Daemon:
 
     def event(self, kind: str, text: str) -> None:
         self.log(ch.EVENTS, {"stamp_s": self.now(), "kind": kind, "text": text})
-        print(f"[cinepilot {self.now():7.2f}] {kind}: {text}", flush=True)
+        if self.options.echo_events:
+            print(f"[cinepilot {self.now():7.2f}] {kind}: {text}", flush=True)
 
     # ----------------------------------------------------------------------------- run
     async def run(self) -> int:

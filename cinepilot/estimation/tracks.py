@@ -73,6 +73,7 @@ from cinepilot.core.geometry import (
     wrap_angle,
 )
 from cinepilot.estimation.settings import TrackerSettings
+from cinepilot.messages import strict_json
 
 SCHEMA_ID = "cinepilot/target/1"
 MAX_PAYLOAD_BYTES = 64 * 1024
@@ -449,54 +450,17 @@ def localise_track(
 
 
 def _decode(payload: bytes | bytearray | memoryview | str) -> Any:
-    if isinstance(payload, (bytes, bytearray, memoryview)):
-        raw = bytes(payload)
-        if len(raw) > MAX_PAYLOAD_BYTES:
-            raise TrackError(RejectReason.MALFORMED, f"payload of {len(raw)} bytes is too large")
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise TrackError(RejectReason.MALFORMED, f"payload is not UTF-8: {exc}") from None
-    elif isinstance(payload, str):
-        text = payload
-        if len(text) > MAX_PAYLOAD_BYTES:
-            raise TrackError(RejectReason.MALFORMED, f"payload of {len(text)} chars is too large")
-    else:
-        raise TrackError(RejectReason.NOT_OBJECT, f"payload is a {type(payload).__name__}")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
-    except TrackError:
-        raise
-    except RecursionError:
-        raise TrackError(RejectReason.MALFORMED, "payload is nested too deeply") from None
-    except ValueError as exc:  # json.JSONDecodeError is a ValueError
-        raise TrackError(RejectReason.MALFORMED, f"payload is not JSON: {exc}") from None
-
-
-def _reject_constant(name: str) -> Any:
-    raise TrackError(RejectReason.NON_FINITE, f"JSON literal {name} is not a finite number")
-
-
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise TrackError(RejectReason.MALFORMED, f"duplicate key {key!r}")
-        out[key] = value
-    return out
+        return strict_json.decode(payload, MAX_PAYLOAD_BYTES)
+    except strict_json.StrictJsonError as exc:
+        raise TrackError(RejectReason(exc.kind), exc.detail) from None
 
 
 def _number(value: Any, name: str) -> float:
-    # bool is an int subclass: True must not become 1.0.
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TrackError(RejectReason.TYPE, f"{name} must be a number, got {type(value).__name__}")
     try:
-        number = float(value)
-    except OverflowError:
-        raise TrackError(RejectReason.NON_FINITE, f"{name} does not fit a float") from None
-    if not math.isfinite(number):
-        raise TrackError(RejectReason.NON_FINITE, f"{name} is {number}")
-    return number
+        return strict_json.number(value, name)
+    except strict_json.StrictJsonError as exc:
+        raise TrackError(RejectReason(exc.kind), exc.detail) from None
 
 
 _finite = _number

@@ -38,11 +38,12 @@ receiver's business, not the schema's.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from enum import Enum
 from typing import Any
+
+from cinepilot.messages import strict_json
 
 LENS_STATE_SCHEMA = "cinepilot/lens_state/1"
 LENS_COMMAND_SCHEMA = "cinepilot/lens_command/1"
@@ -179,58 +180,17 @@ def _object(payload: Payload, schema: str, allowed: tuple[str, ...]) -> Mapping[
 
 
 def _decode(payload: Any) -> Any:
-    if isinstance(payload, (bytes, bytearray, memoryview)):
-        raw = bytes(payload)
-        if len(raw) > MAX_PAYLOAD_BYTES:
-            raise MessageError(MessageReason.MALFORMED, f"payload of {len(raw)} bytes is too large")
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise MessageError(MessageReason.MALFORMED, f"payload is not UTF-8: {exc}") from None
-    elif isinstance(payload, str):
-        text = payload
-        if len(text) > MAX_PAYLOAD_BYTES:
-            raise MessageError(
-                MessageReason.MALFORMED, f"payload of {len(text)} chars is too large"
-            )
-    else:
-        raise MessageError(MessageReason.NOT_OBJECT, f"payload is a {type(payload).__name__}")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
-    except MessageError:
-        raise
-    except RecursionError:
-        raise MessageError(MessageReason.MALFORMED, "payload is nested too deeply") from None
-    except ValueError as exc:  # json.JSONDecodeError is a ValueError
-        raise MessageError(MessageReason.MALFORMED, f"payload is not JSON: {exc}") from None
-
-
-def _reject_constant(name: str) -> Any:
-    raise MessageError(MessageReason.NON_FINITE, f"JSON literal {name} is not a finite number")
-
-
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise MessageError(MessageReason.MALFORMED, f"duplicate key {key!r}")
-        out[key] = value
-    return out
+        return strict_json.decode(payload, MAX_PAYLOAD_BYTES)
+    except strict_json.StrictJsonError as exc:
+        raise MessageError(MessageReason(exc.kind), exc.detail) from None
 
 
 def _number(value: Any, name: str) -> float:
-    # bool is an int subclass: True must not become 1.0.
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MessageError(
-            MessageReason.TYPE, f"{name} must be a number, got {type(value).__name__}"
-        )
     try:
-        number = float(value)
-    except OverflowError:
-        raise MessageError(MessageReason.NON_FINITE, f"{name} does not fit a float") from None
-    if not math.isfinite(number):
-        raise MessageError(MessageReason.NON_FINITE, f"{name} is {number}")
-    return number
+        return strict_json.number(value, name)
+    except strict_json.StrictJsonError as exc:
+        raise MessageError(MessageReason(exc.kind), exc.detail) from None
 
 
 def field_names(message_type: type[LensState] | type[LensCommand]) -> tuple[str, ...]:

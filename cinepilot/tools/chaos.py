@@ -114,7 +114,7 @@ async def chaos(duration_s: float, seed: int, out: Path) -> dict[str, Any]:
     passive_times: list[float] = []
     rss0 = _rss_mb()
     fds0 = _fds()
-    async with flying_system(out) as s:
+    async with flying_system(out, options={"echo_events": False}) as s:
         safety = s.daemon.settings.safety
         inv = Invariants(
             fence_m=safety.geofence_radius_m,
