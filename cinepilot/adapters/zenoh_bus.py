@@ -30,6 +30,7 @@ from cinepilot.adapters.zenoh_session import (
     ZenohSessionError,
     declare_bridged_subscriber,
 )
+from cinepilot.messages import strict_json
 from cinepilot.messages.lens import LensCommand, encode
 
 SHOT_SCHEMA = "cinepilot/shot/1"
@@ -153,12 +154,20 @@ class ZenohBus:
         self._publishers.clear()
 
 
+#: A shot script is a small document; anything larger is refused before decoding.
+MAX_SHOT_BYTES = 256 * 1024
+
+
 def parse_shot_message(payload: bytes) -> Mapping[str, Any]:
-    """The ``shots`` table of a ``cinepilot/shot/1`` message (validated by the config)."""
+    """The ``shots`` table of a ``cinepilot/shot/1`` message (validated by the config).
+
+    Decoded with the same strict decoder as every input: bounded size and nesting, no
+    NaN/Infinity literals, no duplicate keys.
+    """
     try:
-        body = json.loads(payload.decode("utf-8"), parse_constant=_reject_constant)
-    except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
-        raise BusError(f"shot message is not JSON: {exc}") from exc
+        body = strict_json.decode(payload, MAX_SHOT_BYTES)
+    except strict_json.StrictJsonError as exc:
+        raise BusError(f"shot message: {exc.detail}") from None
     if not isinstance(body, dict) or body.get("schema") != SHOT_SCHEMA:
         raise BusError(f"shot message must be an object with schema {SHOT_SCHEMA!r}")
     extra = set(body) - {"schema", "shots"}
@@ -168,10 +177,6 @@ def parse_shot_message(payload: bytes) -> Mapping[str, Any]:
     if not isinstance(shots, dict):
         raise BusError("shot message: 'shots' must be an object (the [shots] table)")
     return shots
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not allowed")
 
 
 __all__ = [

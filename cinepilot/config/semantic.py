@@ -398,6 +398,14 @@ class _Checker:
                 built = self.target_shot(tp, target_id, shot, shots.default_weights)
                 if built is not None:
                     targets.append(built)
+            if span is None and len(self.issues) == n_before:
+                # Never drop a sequence silently: say why it has no time span.
+                self.issue(
+                    f"{p}.start_s",
+                    seq.start_s if seq.start_s is not None else "(missing)",
+                    "this sequence has no time span (its start or end cannot be computed); "
+                    "give start_s and duration_s explicitly",
+                )
             if span is None or len(self.issues) > n_before:
                 continue
             try:

@@ -201,9 +201,11 @@ class SequenceConfig(Section):
 
     name: StrictStr = Field(min_length=1, max_length=64)
     """A name for logs, status and plots."""
-    start_s: NonNegativeReal | None = None
+    # Capped at 1e6 s (11 days): beyond that, float sums of starts and durations stop
+    # being exact and a sequence could collapse to nothing.
+    start_s: Annotated[NonNegativeReal, Field(le=1e6)] | None = None
     """Script time the sequence starts, seconds; default: when the previous one ends."""
-    duration_s: PositiveReal | None = None
+    duration_s: Annotated[PositiveReal, Field(le=1e6)] | None = None
     """How long it lasts, seconds; omitted: until the next sequence (or forever if last)."""
     blend_s: NonNegativeReal | None = None
     """Blend from the previous sequence over this long, seconds; default: shots.blend_s

@@ -38,6 +38,7 @@ from cinepilot.adapters.vehicle import (
     open_vehicle_link,
 )
 from cinepilot.adapters.zenoh_bus import BusError, ZenohBus, parse_shot_message, session_config
+from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
 from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
@@ -86,6 +87,13 @@ class DaemonOptions:
 
 class DaemonError(RuntimeError):
     """The service could not start (config, link or bus)."""
+
+
+def _within(bounds: Any, value: float, relative_tolerance: float) -> bool:
+    """``value`` in the (positive) ``bounds``, each widened by a fraction of itself."""
+    low = bounds.low * (1.0 - relative_tolerance)
+    high = bounds.high * (1.0 + relative_tolerance)
+    return bool(low <= value <= high)
 
 
 def _f(v: float) -> float | None:
@@ -264,48 +272,76 @@ class Daemon:
 
     # --------------------------------------------------------------------------- inputs
     async def _input_loop(self) -> None:
-        assert_bus = self.bus
-        if assert_bus is None:
+        bus = self.bus
+        if bus is None:
             raise DaemonError("bus not open")
         while True:
-            sample = await assert_bus.next_sample()
-            kind, ident = assert_bus.classify(sample.key)
-            now = self.now()
-            if kind == "targets":
-                result = self.tracker.update_payload(sample.payload, now, expected_id=ident)
-                ok = result.reason is None
-                self.counters["tracks_accepted" if ok else "tracks_rejected"] += 1
-                if not ok:
-                    self._reject(f"target:{result.reason.value if result.reason else '?'}")
-            elif kind == "lens_state":
-                try:
-                    state = parse_lens_state(sample.payload)
-                except MessageError as exc:
-                    self._reject(f"lens:{exc.reason.value}")
-                    continue
-                if state.stamp_s > now + 0.2:
-                    self._reject("lens:future")
-                    continue
-                self.lens_state = state
-                self.counters["lens_states"] += 1
-                self.log(ch.INPUTS_LENS, {"stamp_s": state.stamp_s,
-                                          "focal_length_mm": state.focal_length_mm,
-                                          "focus_distance_m": state.focus_distance_m,
-                                          "f_number": state.f_number})  # fmt: skip
-            elif kind == "shot":
-                try:
-                    shots = parse_shot_message(sample.payload)
-                    config = self.config.replace_shots(dict(shots))
-                except (BusError, ConfigError) as exc:
-                    self._reject("shot:invalid")
-                    self.event("shot", f"rejected: {str(exc)[:300]}")
-                    continue
-                self.config = config
-                self.script = config.shot_script()
-                self.script_start_s = self.now()
-                self.event("shot", f"new shot script {self.script.name!r}")
-            else:
-                self._reject("unknown_key")
+            self.handle_sample(await bus.next_sample())
+
+    def handle_sample(self, sample: ReceivedSample) -> None:
+        """Validate one Zenoh sample into the tracker, the lens state or the shot script.
+
+        Never raises: whatever is wrong with a sample is counted by reason and logged at
+        a limited rate, and nothing invalid reaches the controller.
+        """
+        if self.bus is None:
+            return
+        kind, ident = self.bus.classify(sample.key)
+        now = self.now()
+        if kind == "targets":
+            result = self.tracker.update_payload(sample.payload, now, expected_id=ident)
+            ok = result.reason is None
+            self.counters["tracks_accepted" if ok else "tracks_rejected"] += 1
+            if not ok:
+                self._reject(f"target:{result.reason.value if result.reason else '?'}")
+        elif kind == "lens_state":
+            self._handle_lens_state(sample.payload, now)
+        elif kind == "shot":
+            try:
+                shots = parse_shot_message(sample.payload)
+                config = self.config.replace_shots(dict(shots))
+            except (BusError, ConfigError) as exc:
+                self._reject("shot:invalid")
+                self.event("shot", f"rejected: {str(exc)[:300]}")
+                return
+            self.config = config
+            self.script = config.shot_script()
+            self.script_start_s = self.now()
+            self.counters["shots_accepted"] += 1
+            self.event("shot", f"new shot script {self.script.name!r}")
+        else:
+            self._reject("unknown_key")
+
+    def _handle_lens_state(self, payload: bytes, now: float) -> None:
+        try:
+            state = parse_lens_state(payload)
+        except MessageError as exc:
+            self._reject(f"lens:{exc.reason.value}")
+            return
+        if state.stamp_s > now + 0.2:
+            self._reject("lens:future")
+            return
+        if state.stamp_s < now - self.options.lens_max_age_s or (
+            self.lens_state is not None and state.stamp_s <= self.lens_state.stamp_s
+        ):
+            self._reject("lens:stale")
+            return
+        # The lens cannot be outside its own range: a report that is, is not believed.
+        lens = self.settings.lens
+        tol = 0.1
+        if not (
+            _within(lens.focal_length_mm, state.focal_length_mm, tol)
+            and _within(lens.focus_distance_m, state.focus_distance_m, tol)
+            and _within(lens.f_number, state.f_number, tol)
+        ):
+            self._reject("lens:out_of_range")
+            return
+        self.lens_state = state
+        self.counters["lens_states"] += 1
+        self.log(ch.INPUTS_LENS, {"stamp_s": state.stamp_s,
+                                  "focal_length_mm": state.focal_length_mm,
+                                  "focus_distance_m": state.focus_distance_m,
+                                  "f_number": state.f_number})  # fmt: skip
 
     def _reject(self, reason: str) -> None:
         self.rejects[reason] += 1
