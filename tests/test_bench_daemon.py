@@ -133,3 +133,17 @@ def test_bench_has_the_daemon_flag():
     add_arguments(parser)
     assert parser.parse_args(["--daemon", "--json"]).daemon is True
     assert parser.parse_args([]).daemon is False
+
+
+def test_track_to_setpoint_by_hand():
+    from cinepilot.tools.bench_daemon import track_to_setpoint_ms
+
+    # Plans: (logged at, snapshot stamp); setpoints every 50 ms; one engaged interval.
+    plans = [(0.32, 0.30), (0.62, 0.60)]
+    setpoints = [0.30, 0.35, 0.40, 0.45, 0.50, 0.55, 0.60, 0.65]
+    total, beyond = track_to_setpoint_ms([0.25, 0.41], plans, setpoints, [(0.0, 1.0)])
+    # 0.25 -> plan at 0.30 (logged 0.32) -> setpoint 0.35: 100 ms, 50 ms after the snapshot.
+    # 0.41 -> plan at 0.60 (logged 0.62) -> setpoint 0.65: 240 ms, 50 ms after the snapshot.
+    assert total == pytest.approx([100.0, 240.0])
+    assert beyond == pytest.approx([50.0, 50.0])
+    assert track_to_setpoint_ms([2.0], plans, setpoints, [(0.0, 1.0)]) == ([], [])

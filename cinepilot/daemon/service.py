@@ -137,6 +137,7 @@ class Daemon:
         self.gimbal_controlled = False
         self.last_plan_result: Plan | SolveFailure | None = None
         self.targets_fresh = False
+        self._track_logged: dict[str, float] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cinepilot-mpc")
         self.link: VehicleLink | None = None
@@ -294,6 +295,7 @@ class Daemon:
             self.counters["tracks_accepted" if ok else "tracks_rejected"] += 1
             if not ok:
                 self._reject(f"target:{result.reason.value if result.reason else '?'}")
+            self._log_track(ident, now, ok, result.reason.value if result.reason else None)
         elif kind == "lens_state":
             self._handle_lens_state(sample.payload, now)
         elif kind == "shot":
@@ -311,6 +313,21 @@ class Daemon:
             self.event("shot", f"new shot script {self.script.name!r}")
         else:
             self._reject("unknown_key")
+
+    def _log_track(self, target_id: str | None, now: float, ok: bool, reason: str | None) -> None:
+        """What validation made of a track, with the filter's estimate it led to."""
+        position: list[float | None] = [None, None, None]
+        yaw: float | None = None
+        # The estimate is logged at most at 10 Hz per target: a flood must stay cheap.
+        if ok and target_id is not None and now - self._track_logged.get(target_id, -1.0) >= 0.1:
+            self._track_logged[target_id] = now
+            p = self.tracker.predict(target_id, [now], now)
+            position = [float(v) for v in p.positions_ned_m[0]]
+            yaw = float(p.heading_rad[0])
+        self.log(ch.INPUTS_TARGETS, {"stamp_s": now, "target_id": target_id or "?",
+                                     "position_ned_m": position, "velocity_ned_m_s": None,
+                                     "yaw_rad": yaw, "accepted": ok,
+                                     "reject_reason": reason})  # fmt: skip
 
     def _handle_lens_state(self, payload: bytes, now: float) -> None:
         try:

@@ -65,8 +65,12 @@ def flight_from_log(
     plans = contents.channel(ch.PLAN)
     states = contents.channel(ch.VEHICLE_STATE)
     lenses = contents.channel(ch.INPUTS_LENS)
-    log = FlightLog(controller=controller, t_start_s=plans[0][1]["stamp_s"] if plans else 0.0,  # type: ignore[arg-type]
-                    t_end_s=plans[-1][1]["stamp_s"] if plans else 0.0)  # fmt: skip
+    # Ticks are in script time (seconds since the script started), as evaluate's are.
+    first = float(plans[0][1]["stamp_s"]) if plans else 0.0
+    last = float(plans[-1][1]["stamp_s"]) if plans else 0.0
+    origin = start if start is not None else first
+    log = FlightLog(controller=controller, t_start_s=max(first - origin, 0.0),  # type: ignore[arg-type]
+                    t_end_s=max(last - origin, 0.0))  # fmt: skip
     if start is None:
         return log
     for _, plan in plans:

@@ -181,6 +181,36 @@ def snapshot_to_setpoint_ms(
     return out
 
 
+def track_to_setpoint_ms(
+    tracks_s: Sequence[float],
+    plans: Sequence[tuple[float, float]],
+    setpoint_times_s: Sequence[float],
+    intervals: Sequence[Interval],
+) -> tuple[list[float], list[float]]:
+    """For each accepted track (arrival time) inside ``intervals``: the time to the first
+    setpoint of the first plan whose snapshot includes it [ms], and the same without the
+    wait for that plan's tick (snapshot -> setpoint). Daemon clock."""
+    import bisect
+
+    plan_by_stamp = sorted((stamp, logged) for logged, stamp in plans)
+    stamps = [p[0] for p in plan_by_stamp]
+    ts = sorted(setpoint_times_s)
+    total, beyond_tick = [], []
+    for arrived in tracks_s:
+        window = next(((a, b) for a, b in intervals if a <= arrived <= b), None)
+        if window is None:
+            continue
+        j = bisect.bisect_left(stamps, arrived)
+        if j >= len(stamps):
+            continue
+        stamp, logged = plan_by_stamp[j]
+        i = bisect.bisect_right(ts, logged)
+        if i < len(ts) and ts[i] <= window[1]:
+            total.append((ts[i] - arrived) * 1e3)
+            beyond_tick.append((ts[i] - stamp) * 1e3)
+    return total, beyond_tick
+
+
 def _pct(values: Sequence[float], q: float) -> float | None:
     import numpy as np
 
@@ -205,6 +235,8 @@ def analyse(
     stream = setpoint_stream(setpoints, intervals)
     plans = [(t, float(p["stamp_s"])) for t, p in contents.channel(ch.PLAN)]
     latency = snapshot_to_setpoint_ms(plans, setpoints, intervals)
+    tracks = [t for t, r in contents.channel(ch.INPUTS_TARGETS) if r.get("accepted")]
+    track_total, track_beyond = track_to_setpoint_ms(tracks, plans, setpoints, intervals)
     cpu_all = cpu_percents(samples, clk_tck)
     cpu = [c for t, c in cpu_all if _inside(t, intervals)]
     rss = [kb for s in samples for kb in (s.rss_kb, s.hwm_kb) if kb is not None]
@@ -215,6 +247,9 @@ def analyse(
         "setpoint_jitter_p99_ms": _r(stream.jitter_p99_ms),
         "snapshot_to_setpoint_p50_ms": _pct(latency, 50),
         "snapshot_to_setpoint_p99_ms": _pct(latency, 99),
+        "track_to_setpoint_p50_ms": _pct(track_total, 50),
+        "track_to_setpoint_p99_ms": _pct(track_total, 99),
+        "track_to_setpoint_beyond_tick_wait_p99_ms": _pct(track_beyond, 99),
         "cpu_percent_mean": round(sum(cpu) / len(cpu), 2) if cpu else None,
         "cpu_percent_p95": _pct(cpu, 95),
         "rss_peak_mb": None if rss_peak is None else round(rss_peak, 1),
@@ -227,8 +262,8 @@ def analyse(
         "cpu_percent_mean_whole_run": (
             round(sum(c for _, c in cpu_all) / len(cpu_all), 2) if cpu_all else None
         ),
-        "latency_measured_as": "plan snapshot stamp_s -> first /commands/setpoint logged after "
-        "the /plan record (the daemon does not log /inputs/targets)",
+        "latency_measured_as": "track: arrival (/inputs/targets) -> first /commands/setpoint of "
+        "the first plan whose snapshot includes it; snapshot: plan stamp_s -> first setpoint",
         "flight_log": str(log),
     }
     result["targets_met"] = {

@@ -203,6 +203,7 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
         "solve_failures": sum(1 for p in plans if not p.get("success", True)),
         "min_target_distance_m": round(dmin, 3) if np.isfinite(dmin) else None,
         "faults_injected": [f"{k}@{t}" for k, t in faults],
+        "seed": seed,
         "flight_log": str(logs[-1]),
         "files": files,
         "sequences": sequences,
