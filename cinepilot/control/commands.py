@@ -101,38 +101,30 @@ class PlanFollower:
         x[model.ROT] = nearest_rotation(x[model.ROT].reshape(3, 3)).reshape(9)
         return x, (1.0 - a) * u_old + a * u_new
 
-    def vehicle_setpoint(self, t_s: float) -> VehicleSetpoint:
+    def commands(self, t_s: float) -> tuple[VehicleSetpoint, GimbalCommand, LensSetpoint]:
+        """All three commands at ``t_s`` from two samples of the plan (the streamer's call)."""
         x, u = self.sample(t_s)
-        _, _, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
-        _, _, yaw_next = camera_rpy(
-            self.sample(t_s + self.derivative_step_s)[0][model.ROT].reshape(3, 3)
-        )
-        return VehicleSetpoint(
+        x_next, _ = self.sample(t_s + self.derivative_step_s)
+        h = self.derivative_step_s
+        _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
+        _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
+        yaw_rate = float(wrap_angle(yaw_n - yaw)) / h
+        vehicle = VehicleSetpoint(
             stamp_s=t_s,
             position_ned_m=x[model.P].copy(),
             velocity_ned_m_s=x[model.V].copy(),
             acceleration_ned_m_s2=u[model.ACC].copy(),
             yaw_rad=yaw,
-            yaw_rate_rad_s=float(wrap_angle(yaw_next - yaw)) / self.derivative_step_s,
+            yaw_rate_rad_s=yaw_rate,
         )
-
-    def gimbal_command(self, t_s: float) -> GimbalCommand:
-        x, _ = self.sample(t_s)
-        x_next, _ = self.sample(t_s + self.derivative_step_s)
-        _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
-        _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
-        h = self.derivative_step_s
-        return GimbalCommand(
+        gimbal = GimbalCommand(
             stamp_s=t_s,
             pitch_rad=pitch,
             yaw_rad=yaw,
             pitch_rate_rad_s=(pitch_n - pitch) / h,
-            yaw_rate_rad_s=float(wrap_angle(yaw_n - yaw)) / h,
+            yaw_rate_rad_s=yaw_rate,
         )
-
-    def lens_setpoint(self, t_s: float) -> LensSetpoint:
-        x, u = self.sample(t_s)
-        return LensSetpoint(
+        lens = LensSetpoint(
             stamp_s=t_s,
             focal_length_mm=float(x[model.FOCAL]),
             focus_distance_m=float(x[model.FOCUS]),
@@ -141,6 +133,16 @@ class PlanFollower:
             focus_rate_m_s=float(u[7]),
             f_number_rate_1_s=float(u[8]),
         )
+        return vehicle, gimbal, lens
+
+    def vehicle_setpoint(self, t_s: float) -> VehicleSetpoint:
+        return self.commands(t_s)[0]
+
+    def gimbal_command(self, t_s: float) -> GimbalCommand:
+        return self.commands(t_s)[1]
+
+    def lens_setpoint(self, t_s: float) -> LensSetpoint:
+        return self.commands(t_s)[2]
 
 
 def as_array(values: list[float] | tuple[float, ...] | FloatArray) -> FloatArray:

@@ -138,6 +138,7 @@ class Daemon:
         self.last_plan_result: Plan | SolveFailure | None = None
         self.targets_fresh = False
         self._track_logged: dict[str, float] = {}
+        self._targets_cache: tuple[float, list[FloatArray]] = (-math.inf, [])
         self._tasks: list[asyncio.Task[None]] = []
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cinepilot-mpc")
         self.link: VehicleLink | None = None
@@ -533,9 +534,10 @@ class Daemon:
         now = self.now()
         state = self.decision.state
         if state is Engagement.ENGAGED:
-            await self._send_vehicle(self.follower.vehicle_setpoint(now))
-            await self._send_gimbal(self.follower.gimbal_command(now))
-            await self._send_lens(self.follower.lens_setpoint(now))
+            vehicle, gimbal, lens = self.follower.commands(now)
+            await self._send_vehicle(vehicle)
+            await self._send_gimbal(gimbal)
+            await self._send_lens(lens)
         elif state is Engagement.HOLDING:
             if self.hold_setpoint is not None:
                 await self._send_vehicle(replace(self.hold_setpoint, stamp_s=now))
@@ -603,8 +605,12 @@ class Daemon:
                 self.event("gimbal", result.describe())
 
     def _targets_now(self) -> list[FloatArray]:
+        """Target estimates for the clamp, predicted at most every 0.1 s (20 Hz streamer)."""
         now = self.now()
-        return [p.positions_ned_m[0] for p in self.tracker.predict_all([now], now).values()]
+        if now - self._targets_cache[0] >= 0.1:
+            predictions = self.tracker.predict_all([now], now).values()
+            self._targets_cache = (now, [p.positions_ned_m[0] for p in predictions])
+        return self._targets_cache[1]
 
     async def _send_vehicle(self, sp: VehicleSetpoint) -> None:
         out, why = clamp_vehicle_setpoint(

@@ -10,6 +10,7 @@ flight log, the plots, rendered frames and ``summary.json`` into the folder it n
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -150,7 +151,9 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None
         if time.monotonic() > deadline:
             proc.send_signal(signal.SIGTERM)
             return
-        time.sleep(0.5)
+        # Wait on the daemon's exit, waking every half second to echo its progress.
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=0.5)
 
 
 def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]],
