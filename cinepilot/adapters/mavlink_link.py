@@ -49,7 +49,6 @@ from cinepilot.adapters.vehicle import (
     LinkSettings,
     LocalPositionNed,
     MissingTelemetryError,
-    NonFiniteValueError,
     VehicleLink,
     VehicleTelemetry,
     check_gimbal_command,
@@ -504,11 +503,7 @@ class MavlinkLink(VehicleLink):
         if len(p) > 7:
             raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
         p += [0.0] * (7 - len(p))
-        try:
-            require_finite(name, params=p)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        self._checked(lambda: require_finite(name, params=p))
         key = (command_id, component)
         lock = self._locks.setdefault(key, asyncio.Lock())
         timeout_s = self.settings.command_timeout_s
@@ -594,11 +589,7 @@ class MavlinkLink(VehicleLink):
 
     async def send_setpoint(self, setpoint: VehicleSetpoint, include_yaw: bool = True) -> None:
         conn = self._require_conn()
-        try:
-            pos, vel, acc, yaw = check_setpoint(setpoint)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        pos, vel, acc, yaw = self._checked(lambda: check_setpoint(setpoint))
         mask = _SETPOINT_MASK | (0 if include_yaw else mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
         conn.mav.set_position_target_local_ned_send(
             self._time_boot_ms(),
@@ -632,11 +623,7 @@ class MavlinkLink(VehicleLink):
 
     async def set_gimbal(self, command: GimbalCommand) -> None:
         conn = self._require_conn()
-        try:
-            check_gimbal_command(command)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        self._checked(lambda: check_gimbal_command(command))
         s = self.settings
         if self._flavour is AutopilotFlavour.ARDUPILOT:
             # ArduPilot ignores angles and rates sent together and follows rates only with
@@ -665,11 +652,7 @@ class MavlinkLink(VehicleLink):
         self, focal_length_mm: float, focus_distance_m: float
     ) -> CameraResult:
         self._require_conn()
-        try:
-            check_lens(focal_length_mm, focus_distance_m)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        self._checked(lambda: check_lens(focal_length_mm, focus_distance_m))
         cam = self.settings.camera_component
         self._bump("camera_commands_sent", 2)
         zoom, focus = await asyncio.gather(

@@ -50,7 +50,6 @@ from cinepilot.adapters.vehicle import (
     LinkCounters,
     LinkSettings,
     LocalPositionNed,
-    NonFiniteValueError,
     SigningNotSupportedError,
     VehicleLink,
     VehicleLinkError,
@@ -439,11 +438,7 @@ class MavsdkLink(VehicleLink):
         if len(p) > 7:
             raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
         p += [0.0] * (7 - len(p))
-        try:
-            require_finite(name, params=p)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        self._checked(lambda: require_finite(name, params=p))
         fields = {
             "target_system": s.target_system,
             "target_component": comp,
@@ -520,11 +515,7 @@ class MavsdkLink(VehicleLink):
         from mavsdk.asyncio.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
 
         offboard = self._plugin("offboard")
-        try:
-            pos, vel, acc, yaw = check_setpoint(setpoint)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        pos, vel, acc, yaw = self._checked(lambda: check_setpoint(setpoint))
         if not include_yaw:
             raise BackendUnavailableError("MAVSDK offboard setpoints always carry a yaw")
         yaw_deg = math.degrees(yaw)
@@ -561,11 +552,7 @@ class MavsdkLink(VehicleLink):
         from mavsdk.asyncio.plugins.gimbal import GimbalMode, SendMode
 
         gimbal = self._plugin("gimbal")
-        try:
-            check_gimbal_command(command)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        self._checked(lambda: check_gimbal_command(command))
         s = self.settings
         if self._flavour is AutopilotFlavour.ARDUPILOT:
             pitch_rate, yaw_rate = gimbal_rate_command(
@@ -594,11 +581,7 @@ class MavsdkLink(VehicleLink):
         self, focal_length_mm: float, focus_distance_m: float
     ) -> CameraResult:
         self._plugin("direct")
-        try:
-            check_lens(focal_length_mm, focus_distance_m)
-        except NonFiniteValueError:
-            self._bump("refused_non_finite")
-            raise
+        self._checked(lambda: check_lens(focal_length_mm, focus_distance_m))
         cam = self.settings.camera_component
         self._bump("camera_commands_sent", 2)
         zoom = await self.command(

@@ -23,10 +23,12 @@ from collections.abc import AsyncGenerator, Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import TypeVar
 
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
 Clock = Callable[[], float]
+_T = TypeVar("_T")
 Vec3 = tuple[float, float, float]
 
 MAV_COMP_ID_AUTOPILOT1 = 1
@@ -781,6 +783,18 @@ class VehicleLink(abc.ABC):
     @abc.abstractmethod
     async def land(self) -> CommandResult:
         """Switch to the autopilot's land mode (lands where it is)."""
+
+    @abc.abstractmethod
+    def _bump(self, name: str, by: int = 1) -> None:
+        """Add ``by`` to the counter ``name`` (see :class:`LinkCounters`)."""
+
+    def _checked(self, check: Callable[[], _T]) -> _T:
+        """Run an outgoing-value check; a refusal is counted before it propagates."""
+        try:
+            return check()
+        except NonFiniteValueError:
+            self._bump("refused_non_finite")
+            raise
 
     def _require_flight_commands(self, verb: str) -> None:
         if not self.settings.allow_flight_commands:
