@@ -13,7 +13,6 @@ and two concurrent identical commands could not be told apart.
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -45,12 +44,10 @@ from cinepilot.adapters.vehicle import (
     GlobalPosition,
     LandedState,
     LinkClosedError,
-    LinkCounters,
     LinkSettings,
     LocalPositionNed,
     MissingTelemetryError,
     VehicleLink,
-    VehicleTelemetry,
     check_gimbal_command,
     check_lens,
     check_setpoint,
@@ -104,8 +101,6 @@ class MavlinkLink(VehicleLink):
         self._pending: dict[tuple[int, int], asyncio.Future[Any]] = {}
         self._in_progress: set[tuple[int, int]] = set()
         self._locks: dict[tuple[int, int], asyncio.Lock] = {}
-        self._counts: dict[str, int] = {f.name: 0 for f in dataclasses.fields(LinkCounters)}
-        self._t = VehicleTelemetry(now_s=clock())
         self._start_s = clock()
         self._stream_results: dict[tuple[int, int], CommandResult | None] = {}
 
@@ -172,26 +167,12 @@ class MavlinkLink(VehicleLink):
             raise LinkClosedError("vehicle link is not open")
         return self._conn
 
-    def _bump(self, name: str, by: int = 1) -> None:
-        self._counts[name] += by
-
     # ----------------------------------------------------------------- telemetry
-    @property
-    def telemetry(self) -> VehicleTelemetry:
-        return dataclasses.replace(self._t, now_s=self._clock())
-
-    @property
-    def counters(self) -> LinkCounters:
-        return LinkCounters(**self._counts)
 
     @property
     def stream_results(self) -> dict[tuple[int, int], CommandResult | None]:
         """Ack of each stream request by (command id, message id); None: no ack."""
         return dict(self._stream_results)
-
-    @property
-    def _flavour(self) -> AutopilotFlavour:
-        return self._t.autopilot or self.settings.autopilot
 
     def _on_readable(self) -> None:
         conn = self._conn
@@ -226,9 +207,6 @@ class MavlinkLink(VehicleLink):
         now = self._clock()
         handler(self, msg, now)
         return True
-
-    def _set(self, **changes: Any) -> None:
-        self._t = dataclasses.replace(self._t, **changes)
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         comp = msg.get_srcComponent()

@@ -23,7 +23,6 @@ What MAVSDK does differently from the pymavlink backend:
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import json
 import math
 import time
@@ -47,13 +46,11 @@ from cinepilot.adapters.vehicle import (
     GlobalPosition,
     LandedState,
     LinkClosedError,
-    LinkCounters,
     LinkSettings,
     LocalPositionNed,
     SigningNotSupportedError,
     VehicleLink,
     VehicleLinkError,
-    VehicleTelemetry,
     check_gimbal_command,
     check_lens,
     check_setpoint,
@@ -114,8 +111,6 @@ class MavsdkLink(VehicleLink):
         self._watchdog: asyncio.TimerHandle | None = None
         self._alive = False
         self._gimbal_id = 0
-        self._counts: dict[str, int] = {f.name: 0 for f in dataclasses.fields(LinkCounters)}
-        self._t = VehicleTelemetry(now_s=clock())
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self, autopilot_timeout_s: float = 10.0) -> None:
@@ -251,24 +246,7 @@ class MavsdkLink(VehicleLink):
             raise LinkClosedError("vehicle link is not open")
         return self._plugins[name]
 
-    def _bump(self, name: str, by: int = 1) -> None:
-        self._counts[name] += by
-
-    def _set(self, **changes: Any) -> None:
-        self._t = dataclasses.replace(self._t, **changes)
-
     # ----------------------------------------------------------------- telemetry
-    @property
-    def telemetry(self) -> VehicleTelemetry:
-        return dataclasses.replace(self._t, now_s=self._clock())
-
-    @property
-    def counters(self) -> LinkCounters:
-        return LinkCounters(**self._counts)
-
-    @property
-    def _flavour(self) -> AutopilotFlavour:
-        return self._t.autopilot or self.settings.autopilot
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         s = self.settings

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import abc
 import asyncio
+import dataclasses
 import enum
 import math
 import os
@@ -646,6 +647,9 @@ class VehicleLink(abc.ABC):
         self.settings = settings
         self._clock = clock
         self._subscribers: set[asyncio.Event] = set()
+        # The state both backends keep: the telemetry snapshot and the counters.
+        self._t = VehicleTelemetry(now_s=clock())
+        self._counts: dict[str, int] = {f.name: 0 for f in dataclasses.fields(LinkCounters)}
 
     # lifecycle ---------------------------------------------------------------
     @abc.abstractmethod
@@ -670,13 +674,20 @@ class VehicleLink(abc.ABC):
 
     # telemetry ---------------------------------------------------------------
     @property
-    @abc.abstractmethod
     def telemetry(self) -> VehicleTelemetry:
         """The latest snapshot, stamped with the clock's now."""
+        return dataclasses.replace(self._t, now_s=self._clock())
 
     @property
-    @abc.abstractmethod
-    def counters(self) -> LinkCounters: ...
+    def counters(self) -> LinkCounters:
+        return LinkCounters(**self._counts)
+
+    @property
+    def _flavour(self) -> AutopilotFlavour:
+        return self._t.autopilot or self.settings.autopilot
+
+    def _set(self, **changes: object) -> None:
+        self._t = dataclasses.replace(self._t, **changes)  # type: ignore[arg-type]
 
     @property
     def link_alive(self) -> bool:
@@ -784,9 +795,9 @@ class VehicleLink(abc.ABC):
     async def land(self) -> CommandResult:
         """Switch to the autopilot's land mode (lands where it is)."""
 
-    @abc.abstractmethod
     def _bump(self, name: str, by: int = 1) -> None:
         """Add ``by`` to the counter ``name`` (see :class:`LinkCounters`)."""
+        self._counts[name] += by
 
     def _checked(self, check: Callable[[], _T]) -> _T:
         """Run an outgoing-value check; a refusal is counted before it propagates."""
