@@ -315,7 +315,12 @@ def test_ardupilot_arm_guided_takeoff_and_setpoints_move_the_vehicle() -> None:
             assert last is not None and last.position_ned_m == goal
             assert last.yaw_rate_rad_s is None and last.yaw_rad == 0.0  # yaw rate ignored
             assert last.accel_ned_m_s2 == (0.0, 0.0, 0.0)
-            assert link.counters.setpoints_sent == vehicle.state.counters.setpoints
+            # Every setpoint sent arrives (the last may still be on its way: wait for it).
+            await until(
+                lambda: link.counters.setpoints_sent == vehicle.state.counters.setpoints,
+                2.0,
+                "every setpoint received",
+            )
             t = link.telemetry
             assert t.local_position is not None
             assert math.dist(t.local_position.position_ned_m, goal) < 0.5
@@ -412,8 +417,14 @@ def test_gimbal_control_and_pointing(flavour: Flavour) -> None:
             state = vehicle.state
             assert state.gimbal_pitch_rad == pytest.approx(goal_pitch, abs=0.05)
             assert state.counters.gimbal_commands_ignored == 0
+            # The last datagram may still be on its way to the mock's thread: wait for it.
+            sent = link.counters.gimbal_commands_sent - 1  # minus the configure command
+            for _ in range(40):
+                if len(_pitchyaw_log(vehicle)) >= sent:
+                    break
+                await asyncio.sleep(0.05)
             log = _pitchyaw_log(vehicle)
-            assert log and len(log) == link.counters.gimbal_commands_sent - 1
+            assert log and len(log) == sent
             for values in log:
                 assert math.isfinite(values["pitch_rate"]) and math.isfinite(values["yaw_rate"])
                 assert values["gimbal_device_id"] == 154
