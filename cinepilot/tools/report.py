@@ -182,14 +182,15 @@ def log_facts(contents: LogContents) -> dict[str, Any]:
 
 
 def min_target_distance_m(contents: LogContents, scene: Any) -> float | None:
-    """Closest the airborne vehicle came to any target's true position [m]."""
+    """Closest the vehicle came to any target's true position while cinepilot flew it
+    (airborne in the guided mode; the autopilot's own landing afterwards is not ours) [m]."""
     import numpy as np
 
     from cinepilot.recorder import channels as ch
 
     dmin = math.inf
     for _t, vs in contents.channel(ch.VEHICLE_STATE):
-        if not vs.get("airborne") or vs.get("stamp_s") is None:
+        if not vs.get("airborne") or vs.get("mode") != "guided" or vs.get("stamp_s") is None:
             continue
         pos = np.array(vs["position_ned_m"], dtype=float)
         for truth in scene.truth(float(vs["stamp_s"])).values():

@@ -182,7 +182,8 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
     scene = Scene(scenario="park", seed=seed)
     dmin = float("inf")
     for _t, vs in contents.channel(ch.VEHICLE_STATE):
-        if not vs.get("airborne"):
+        # What cinepilot flew: the guided mode (not the autopilot's own landing after it).
+        if not vs.get("airborne") or vs.get("mode") != "guided":
             continue
         pos = np.array(vs["position_ned_m"])
         for truth in scene.truth(float(vs["stamp_s"])).values():
