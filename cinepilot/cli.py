@@ -17,9 +17,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "chaos": ("cinepilot.tools.chaos", "the simulator under a seeded schedule of every fault"),
     "dof": ("cinepilot.tools.dof", "depth-of-field calculator (thin lens)"),
     "bench": ("cinepilot.tools.bench", "solve-time benchmark of the MPC, fatrop vs Ipopt"),
+    "build-solver": (
+        "cinepilot.tools.build_solver",
+        "compile the MPC's solver code into the cache (once per problem shape)",
+    ),
     "check": ("cinepilot.config.check", "validate a config and print the resolved timeline"),
     "evaluate": ("cinepilot.tools.evaluate", "the paper's sequences, CineMPC vs baseline, offline"),
     "report": ("cinepilot.tools.report", "metrics and plots of a flight log"),
+    "console": ("cinepilot.tools.console", "the director's web page: live view, map, shot editor"),
+    "shot": ("cinepilot.tools.shot", "shot scripts from the ground: push FILE"),
+    "status": ("cinepilot.tools.status", "the daemon's status from the ground, once or --follow"),
 }
 
 

@@ -375,8 +375,15 @@ class MpcConfig(Section):
     """Solver convergence tolerance (dimensionless)."""
     barrier_init: PositiveReal = Field(default=_MPC.barrier_init, le=1000.0)
     """Initial barrier parameter of the interior-point solvers (dimensionless)."""
-    jit: StrictBool = _MPC.jit
-    """Compile the problem's functions to C with the system compiler."""
+    compiled: StrictBool = _MPC.compiled
+    """Generate the problem's functions as C, compile them once with the system compiler
+    and cache the library ($XDG_CACHE_HOME/cinepilot, the unit's CacheDirectory=); without
+    a compiler the interpreted functions are used (said once at start)."""
+    mode: Literal["full", "rti"] = _MPC.mode
+    """'full': solve to convergence every tick (default). 'rti': real-time iteration, at
+    most rti_iterations solver iterations per tick from the shifted previous plan."""
+    rti_iterations: StrictInt = Field(default=_MPC.rti_iterations, ge=1, le=50)
+    """Solver iterations per tick in the 'rti' mode."""
     rotation_norm_smoothing: PositiveReal = Field(default=_MPC.rotation_norm_smoothing, le=1.0)
     """Pseudo-Huber smoothing of the rotation error norm (dimensionless)."""
     max_points_per_target: StrictInt | None = Field(default=None, ge=1, le=16)

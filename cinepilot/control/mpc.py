@@ -13,18 +13,26 @@ at run time.
 ``solve`` never raises and never returns non-finite numbers: it returns a :class:`Plan`
 or a :class:`SolveFailure` whose ``fallback`` is the rest of the previous plan, then a
 hold (:mod:`cinepilot.control.fallback`).
+
+By default the NLP's functions (objective, constraints, their Jacobians and the Hessian
+of the Lagrangian) run as compiled C from the solver cache (:mod:`.codegen`); the
+interpreted CasADi functions are the fallback without a compiler and give the same plan.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from cinepilot.control import codegen
 from cinepilot.control.fallback import continue_plan, hold_plan
 from cinepilot.control.plan import CostBreakdown, FailureReason, Plan, SolveFailure, SolveStats
 from cinepilot.control.references import HorizonReference
@@ -37,6 +45,14 @@ _FOCUS_PARAMS = 5  # near*, 1/far*, far scale, w_near, w_far
 _TARGET_PARAMS = 15  # position (3), d*, w_d, desired rotation (9, row-major), w_R
 _POINT_PARAMS = 6  # position (3), desired pixel (2), weight
 _PATH_FIXED = 4  # speed, geofence, pitch, roll
+
+#: Largest bound or constraint violation of an RTI iterate that is flown (m, m/s, rotation
+#: entries, m^2 for the squared distances): well inside the safety margins.
+_RTI_FEASIBILITY = 1e-3
+
+_log = logging.getLogger("cinepilot.solver")
+#: The fallback to interpreted functions is said once per process, not once per build.
+_said_interpreted = False
 
 
 @dataclass(frozen=True)
@@ -81,13 +97,23 @@ class CineMpc:
         camera: CameraModel,
         solver: SolverName | None = None,
         pinned_lens: PinnedLens | None = None,
+        cache_dir: Path | None = None,
+        progress: Callable[[str], None] | None = None,
     ) -> None:
+        """Build the problem; with ``settings.compiled``, load its compiled functions from
+        ``cache_dir`` (default :func:`codegen.cache_dir`), compiling them first if they are
+        not there (``progress`` hears one line before that and one after)."""
         self.settings = settings
         self.camera = camera
         self.solver_name: SolverName = solver or settings.solver
         self.pinned_lens = pinned_lens
         self._layout = _Layout(settings)
         self._n_path = settings.max_targets + _PATH_FIXED
+        self._cache_dir = cache_dir
+        self._progress = progress
+        #: The compiled library in use (None: interpreted functions) and why, in words.
+        self.library: codegen.CompiledLibrary | None = None
+        self.code_status = "interpreted (compiled = false)"
         self._build()
 
     # ----------------------------------------------------------------------------- build
@@ -178,19 +204,25 @@ class CineMpc:
                 "print_time": False,
                 "error_on_fail": False,
             }
-        if s.jit:
-            opts.update(
-                {
-                    "jit": True,
-                    "compiler": "shell",
-                    "jit_options": {"flags": ["-O2"], "verbose": False},
-                }
-            )
-        self._solver = ca.nlpsol("cinempc", self.solver_name, nlp, opts)
-        cold_opts = dict(opts)
         inner = "fatrop" if self.solver_name == "fatrop" else "ipopt"
+        cold_opts = dict(opts)
         cold_opts[inner] = {**opts[inner], "max_iter": s.max_iterations_cold}
-        self._cold_solver = ca.nlpsol("cinempc_cold", self.solver_name, nlp, cold_opts)
+        rti_opts = dict(opts)
+        rti_opts[inner] = {**opts[inner], "max_iter": s.rti_iterations}
+        self._solver = ca.nlpsol("cinempc", self.solver_name, nlp, opts)
+        source: Any = nlp
+        if s.compiled:
+            library = self._compiled_library(self._solver)
+            if library is not None:
+                source = str(library.path)
+                # The library holds the expanded functions already.
+                opts = {k: v for k, v in opts.items() if k != "expand"}
+                cold_opts = {k: v for k, v in cold_opts.items() if k != "expand"}
+                rti_opts = {k: v for k, v in rti_opts.items() if k != "expand"}
+                self._solver = ca.nlpsol("cinempc", self.solver_name, source, opts)
+                self._check_loaded(self._solver, library)
+        self._cold_solver = ca.nlpsol("cinempc_cold", self.solver_name, source, cold_opts)
+        self._rti_solver = ca.nlpsol("cinempc_rti", self.solver_name, source, rti_opts)
         self._rescue: ca.Function | None = None
         if s.rescue_solver is not None and s.rescue_solver != self.solver_name:
             self._rescue = ca.nlpsol(
@@ -217,6 +249,71 @@ class CineMpc:
         # starts from it when the caller has no better plan (e.g. after a failure).
         self._last_iterate: Plan | None = None
         self._build_bounds_template()
+
+    def fingerprint(self) -> dict[str, object]:
+        """Everything of this problem that enters the generated code: its shape and the
+        settings written into expressions (limits and weights given per call are not)."""
+        s = self.settings
+        return {
+            "plugin": self.solver_name,
+            "nx": model.NX,
+            "nu": model.NU,
+            "horizon": s.horizon,
+            "dt_s": s.dt_s,
+            "max_targets": s.max_targets,
+            "max_points_per_target": s.max_points_per_target,
+            "rotation_norm_smoothing": s.rotation_norm_smoothing,
+            "regularisation": asdict(s.regularisation),
+            "camera": asdict(self.camera),
+            "nw": self._nw,
+            "ng": self._ng,
+            "np": self._layout.size,
+        }
+
+    def _compiled_library(self, solver: ca.Function) -> codegen.CompiledLibrary | None:
+        global _said_interpreted
+        compiler = codegen.find_compiler()
+        if compiler is None:
+            self.code_status = "interpreted: no C compiler found (set CC or install gcc)"
+            if not _said_interpreted:
+                _said_interpreted = True
+                _log.warning(
+                    "no C compiler found (CC unset and no cc/gcc/clang on PATH): the MPC "
+                    "runs on CasADi's interpreted functions, about twice as slow"
+                )
+            return None
+        progress = self._progress
+        try:
+            library = codegen.ensure_library(
+                f"cinempc_{self.solver_name}_n{self.settings.horizon}",
+                self.fingerprint(),
+                lambda path: codegen.write_solver_source(solver, path),
+                compiler,
+                self._cache_dir,
+                progress,
+            )
+        except codegen.CodegenError as exc:
+            self.code_status = f"interpreted: compiling failed: {exc}"
+            _log.warning("%s", self.code_status)
+            return None
+        if library is None:
+            return None
+        self.library = library
+        if library.built:
+            self.code_status = f"compiled in {library.build_time_s:.1f} s: {library.path}"
+            if progress is not None:
+                progress(f"solver compiled in {library.build_time_s:.1f} s")
+        else:
+            self.code_status = f"compiled, loaded from the cache: {library.path}"
+        return library
+
+    def _check_loaded(self, solver: ca.Function, library: codegen.CompiledLibrary) -> None:
+        # A stale or foreign library of another shape must not be flown.
+        if solver.size_in("x0") != (self._nw, 1) or solver.size_in("p") != (self._layout.size, 1):
+            raise codegen.CodegenError(
+                f"{library.path} does not match this problem: {solver.size_in('x0')} "
+                f"variables, expected {self._nw}; delete it to rebuild"
+            )
 
     def _regularisation(self, u: Any) -> Any:
         r = self.settings.regularisation
@@ -515,7 +612,11 @@ class CineMpc:
             guess = None
         w0 = self.initial_guess(x0, guess, now_s)
         w0 = np.clip(w0, lbw, ubw)
-        solver = self._solver if guess is not None else self._cold_solver
+        # Real-time iteration: from a warm start, a few iterations of the same solver on
+        # the same NLP, and the iterate is flown when it is feasible (the next tick goes
+        # on from it). A cold start has nothing to iterate from: it is solved in full.
+        rti = s.mode == "rti" and guess is not None
+        solver = self._cold_solver if guess is None else self._rti_solver if rti else self._solver
 
         args = {"x0": w0, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
         t0 = time.perf_counter()
@@ -525,12 +626,16 @@ class CineMpc:
             return fail(FailureReason.SOLVER_ERROR, f"{self.solver_name} raised: {exc}")
         elapsed = time.perf_counter() - t0
         st = solver.stats()
+        success = bool(st.get("success", False))
+        status = str(st.get("return_status", ""))
+        if rti and not success and self._feasible(sol, lbw, ubw, lbg, ubg):
+            success, status = True, f"rti ({status})"
         stats = SolveStats(
             solver=self.solver_name,
-            success=bool(st.get("success", False)),
+            success=success,
             iterations=int(st.get("iter_count", -1)),
             solve_time_s=elapsed,
-            status=str(st.get("return_status", "")),
+            status=status,
         )
         left = budget - elapsed
         if not stats.success and self._rescue is not None and left > 0.0:
@@ -572,6 +677,27 @@ class CineMpc:
             costs=CostBreakdown(*terms),
             stats=stats,
             kind="mpc",
+        )
+
+    @staticmethod
+    def _feasible(
+        sol: dict[str, Any],
+        lbw: FloatArray,
+        ubw: FloatArray,
+        lbg: FloatArray,
+        ubg: FloatArray,
+        tol: float = _RTI_FEASIBILITY,
+    ) -> bool:
+        """Every bound and constraint of an iterate met within ``tol`` (and finite)."""
+        w = np.asarray(sol["x"], dtype=float).reshape(-1)
+        g = np.asarray(sol["g"], dtype=float).reshape(-1)
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
+            return False
+        return bool(
+            np.all(w >= lbw - tol)
+            and np.all(w <= ubw + tol)
+            and np.all(g >= lbg - tol)
+            and np.all(g <= ubg + tol)
         )
 
     def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:

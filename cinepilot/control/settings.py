@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 SolverName = Literal["fatrop", "ipopt"]
+#: "full": solve to convergence every tick. "rti": real-time iteration, a few solver
+#: iterations per tick from the shifted previous solution (see CineMpc.solve).
+SolveMode = Literal["full", "rti"]
 
 
 class SettingsError(ValueError):
@@ -95,8 +98,14 @@ class MpcSettings:
     #: Initial barrier parameter of the interior-point solvers. Warm-started MPC solves
     #: start near the optimum, so a small value saves iterations.
     barrier_init: float = 1e-1
-    #: Compile the problem's functions to C with the system compiler (cached per shape).
-    jit: bool = False
+    #: Generate the problem's functions as C, compile them once with the system compiler
+    #: and load them from the cache afterwards (cinepilot.control.codegen). Without a
+    #: compiler the interpreted functions are used.
+    compiled: bool = True
+    mode: SolveMode = "full"
+    #: Solver iterations per tick in the "rti" mode (warm-started ticks only; a cold start
+    #: is always solved in full).
+    rti_iterations: int = 3
     max_targets: int = 2
     max_points_per_target: int = 3
     #: Pseudo-Huber smoothing of the Frobenius rotation error (SPEC: the plain norm is not
@@ -113,5 +122,9 @@ class MpcSettings:
             raise SettingsError(f"horizon must be in [1, 100] steps, got {self.horizon}")
         if self.solver not in ("fatrop", "ipopt"):
             raise SettingsError(f"solver must be 'fatrop' or 'ipopt', got {self.solver!r}")
+        if self.mode not in ("full", "rti"):
+            raise SettingsError(f"mode must be 'full' or 'rti', got {self.mode!r}")
+        if not (1 <= self.rti_iterations <= 50):
+            raise SettingsError(f"rti_iterations must be in [1, 50], got {self.rti_iterations}")
         if self.max_targets < 1 or self.max_points_per_target < 1:
             raise SettingsError("max_targets and max_points_per_target must be >= 1")

@@ -24,9 +24,18 @@ import numpy as np
 
 if TYPE_CHECKING:
     from cinepilot.control.references import HorizonReference
+    from cinepilot.control.settings import MpcSettings
 
 HORIZONS = (5, 20)
-SOLVERS = ("fatrop", "ipopt")
+#: (solver, variant) of every run, side by side on the same problems. "interpreted":
+#: CasADi's virtual machine; "compiled": the cached C library (the daemon's default);
+#: "rti": compiled, real-time iteration. Ipopt runs interpreted, as the paper's authors ran it.
+VARIANTS: tuple[tuple[str, str], ...] = (
+    ("fatrop", "interpreted"),
+    ("fatrop", "compiled"),
+    ("fatrop", "rti"),
+    ("ipopt", "interpreted"),
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -206,16 +215,39 @@ def record_problems(horizon: int, n_solves: int, seed: int) -> list[Problem]:
     return problems
 
 
-def run_solver(solver: str, horizon: int, problems: list[Problem]) -> dict[str, object]:
-    from cinepilot.control.mpc import CineMpc
-    from cinepilot.control.plan import SolveFailure
+def variant_settings(solver: str, variant: str, horizon: int) -> MpcSettings:
+    """The settings of one bench run: the daemon's defaults but for what the run varies
+    (no rescue solver and a long budget: the bench measures each solver alone)."""
     from cinepilot.control.settings import MpcSettings
-    from cinepilot.core.camera import CameraModel
 
-    settings = replace(
+    return replace(
         MpcSettings(horizon=horizon, time_budget_s=5.0, rescue_solver=None),
         solver=solver,  # type: ignore[arg-type]
+        compiled=variant != "interpreted",
+        mode="rti" if variant == "rti" else "full",
     )
+
+
+def is_default(solver: str, variant: str) -> bool:
+    """Whether (solver, variant) is what the daemon runs with the default settings."""
+    from cinepilot.control.settings import MpcSettings
+
+    d = MpcSettings()
+    if solver != d.solver:
+        return False
+    if d.mode == "rti":
+        return variant == "rti"
+    return variant == ("compiled" if d.compiled else "interpreted")
+
+
+def run_solver(
+    solver: str, horizon: int, problems: list[Problem], variant: str = "compiled"
+) -> dict[str, object]:
+    from cinepilot.control.mpc import CineMpc
+    from cinepilot.control.plan import SolveFailure
+    from cinepilot.core.camera import CameraModel
+
+    settings = variant_settings(solver, variant, horizon)
     mpc = CineMpc(settings, CameraModel())
     times, iters = [], []
     ok = 0
@@ -235,8 +267,9 @@ def run_solver(solver: str, horizon: int, problems: list[Problem]) -> dict[str, 
             ok += 1
             plan = result
     t = np.array(times) if times else np.array([math.nan])
-    return {
+    row: dict[str, object] = {
         "solver": solver,
+        "variant": variant,
         "horizon": horizon,
         "solves": len(problems),
         "p50_ms": round(float(np.percentile(t, 50)), 3),
@@ -245,6 +278,9 @@ def run_solver(solver: str, horizon: int, problems: list[Problem]) -> dict[str, 
         "success_rate": round(ok / max(len(problems), 1), 4),
         "mean_iterations": round(float(np.mean(iters)) if iters else math.nan, 2),
     }
+    if is_default(solver, variant):
+        row["default"] = True
+    return row
 
 
 def benchmark(
@@ -261,18 +297,19 @@ def benchmark(
                 f"recorded {len(problems)} problems at N={n} in {time.perf_counter() - t0:.1f} s",
                 file=sys.stderr,
             )
-        by_solver = {}
-        for solver in SOLVERS:
-            r = run_solver(solver, n, problems)
-            by_solver[solver] = r
+        by_variant = {}
+        for solver, variant in VARIANTS:
+            r = run_solver(solver, n, problems, variant)
+            by_variant[(solver, variant)] = r
             runs.append(r)
             if progress:
                 print(
-                    f"  {solver:7s} N={n:<3d} p50 {r['p50_ms']} ms  p99 {r['p99_ms']} ms  "
-                    f"success {r['success_rate']}",
+                    f"  {solver:7s} {variant:11s} N={n:<3d} p50 {r['p50_ms']} ms  "
+                    f"p99 {r['p99_ms']} ms  success {r['success_rate']}",
                     file=sys.stderr,
                 )
-        base, ipopt = by_solver["fatrop"], by_solver["ipopt"]
+        base = next(r for r in by_variant.values() if r.get("default"))
+        ipopt = by_variant[("ipopt", "interpreted")]
         speedup[str(n)] = round(float(ipopt["p50_ms"]) / float(base["p50_ms"]), 2)  # type: ignore[arg-type]
         speedup_p99[str(n)] = round(float(ipopt["p99_ms"]) / float(base["p99_ms"]), 2)  # type: ignore[arg-type]
     return {
@@ -297,16 +334,17 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result))
         return 0
     print(
-        f"{'solver':8s} {'N':>3s} {'solves':>6s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} "
-        f"{'success':>8s} {'iters':>6s}"
+        f"{'solver':8s} {'variant':12s} {'N':>3s} {'solves':>6s} {'p50 ms':>8s} {'p99 ms':>8s} "
+        f"{'max ms':>8s} {'success':>8s} {'iters':>6s}"
     )
     for r in result["runs"]:  # type: ignore[attr-defined]
+        mark = " (default)" if r.get("default") else ""
         print(
-            f"{r['solver']:8s} {r['horizon']:>3d} {r['solves']:>6d} {r['p50_ms']:>8.2f} "
-            f"{r['p99_ms']:>8.2f} {r['max_ms']:>8.2f} {r['success_rate']:>8.3f} "
-            f"{r['mean_iterations']:>6.1f}"
+            f"{r['solver']:8s} {r['variant']:12s} {r['horizon']:>3d} {r['solves']:>6d} "
+            f"{r['p50_ms']:>8.2f} {r['p99_ms']:>8.2f} {r['max_ms']:>8.2f} "
+            f"{r['success_rate']:>8.3f} {r['mean_iterations']:>6.1f}{mark}"
         )
     for n, ratio in result["speedup_vs_ipopt"].items():  # type: ignore[attr-defined]
-        print(f"Ipopt / fatrop median solve time at N={n}: {ratio}x")
+        print(f"interpreted Ipopt / default median solve time at N={n}: {ratio}x")
     print(f"wall time {result['wall_time_s']} s")
     return 0

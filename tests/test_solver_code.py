@@ -1,0 +1,126 @@
+"""Compiled solver code: same plans as the interpreted functions and RTI, a cache that is
+reused and invalidated by the problem shape, and a clear fallback without a compiler."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+
+import numpy as np
+
+from cinepilot.cli import main
+from cinepilot.control import codegen
+from cinepilot.control import mpc as mpc_module
+from cinepilot.control.mpc import CineMpc
+from cinepilot.control.plan import Plan
+from cinepilot.control.settings import MpcSettings
+from cinepilot.core.camera import CameraModel
+from cinepilot.tools import bench
+
+CAMERA = CameraModel()
+#: A small shape: its code compiles in a few seconds (the cache tests build it twice).
+SMALL = MpcSettings(horizon=2, max_targets=1, max_points_per_target=1, rescue_solver=None)
+
+
+def _problem(settings: MpcSettings):
+    """The bench's cowboy shot, or for a one-target shape the man alone."""
+    rng = np.random.default_rng(11)
+    x = bench.initial_state()
+    ref = bench.reference_for(5, x, 0.0, settings.horizon, settings.dt_s, rng)
+    if settings.max_targets == 1:
+        steps = tuple(
+            replace(st, targets=st.targets[:1], points=st.points[-1:]) for st in ref.steps
+        )
+        ref = replace(ref, steps=steps)
+    return x, ref
+
+
+def _plan(result: object) -> Plan:
+    assert isinstance(result, Plan), getattr(result, "message", result)
+    return result
+
+
+def test_compiled_interpreted_and_rti_give_the_same_plan():
+    settings = MpcSettings(tolerance=1e-8, rescue_solver=None)
+    compiled = CineMpc(settings, CAMERA)
+    interpreted = CineMpc(replace(settings, compiled=False), CAMERA)
+    rti = CineMpc(replace(settings, mode="rti", rti_iterations=20), CAMERA)
+    assert compiled.library is not None and interpreted.library is None
+    assert rti.library is not None and rti.library.path == compiled.library.path
+    x, ref = _problem(settings)
+    a = _plan(compiled.solve(x, ref, 0.0))
+    b = _plan(interpreted.solve(x, ref, 0.0))
+    np.testing.assert_allclose(a.states, b.states, atol=1e-5)
+    np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-5)
+    # RTI iterates from the previous plan; from the optimum of this very problem it stays.
+    c = _plan(rti.solve(x, ref, 0.0, warm_start=a))
+    assert c.stats is not None and c.stats.iterations <= 20
+    np.testing.assert_allclose(c.states, a.states, atol=1e-3)
+    np.testing.assert_allclose(c.inputs, a.inputs, atol=1e-2)
+
+
+def test_compiled_cache_is_reused_and_invalidated_by_the_shape(tmp_path):
+    first = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
+    assert first.library is not None and first.library.built
+    second = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
+    assert second.library is not None and not second.library.built
+    assert second.library.path == first.library.path
+    # Limits and solver options are not in the code: the same library serves them.
+    looser = CineMpc(replace(SMALL, max_iterations=40, tolerance=1e-3), CAMERA, cache_dir=tmp_path)
+    assert looser.library is not None and not looser.library.built
+    longer = CineMpc(replace(SMALL, horizon=3), CAMERA, cache_dir=tmp_path)
+    assert longer.library is not None and longer.library.built
+    assert longer.library.path != first.library.path
+    x, ref = _problem(longer.settings)
+    _plan(longer.solve(x, ref, 0.0))
+
+
+def test_a_missing_compiler_falls_back_with_one_message(monkeypatch, caplog, tmp_path):
+    monkeypatch.setenv("CC", "")
+    monkeypatch.setattr(mpc_module, "_said_interpreted", False)
+    assert codegen.find_compiler() is None
+    with caplog.at_level(logging.WARNING, logger="cinepilot.solver"):
+        a = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
+        b = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
+    assert a.library is None and b.library is None
+    assert a.code_status.startswith("interpreted: no C compiler")
+    messages = [r.getMessage() for r in caplog.records if r.name == "cinepilot.solver"]
+    assert len(messages) == 1 and "no C compiler" in messages[0]
+    assert not list(tmp_path.glob("*.so"))
+    x, ref = _problem(SMALL)
+    _plan(a.solve(x, ref, 0.0))
+
+
+def test_cache_directory_follows_the_platform(monkeypatch, tmp_path):
+    monkeypatch.delenv("CINEPILOT_SOLVER_CACHE", raising=False)
+    monkeypatch.delenv("CACHE_DIRECTORY", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert codegen.cache_dir() == tmp_path / "xdg" / "cinepilot"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert codegen.cache_dir() == tmp_path / "home" / ".cache" / "cinepilot"
+    # systemd's CacheDirectory= sets CACHE_DIRECTORY for the service.
+    monkeypatch.setenv("CACHE_DIRECTORY", "/var/cache/cinepilot")
+    assert codegen.cache_dir() == tmp_path.root / codegen.Path("var/cache/cinepilot")
+    monkeypatch.setenv("CINEPILOT_SOLVER_CACHE", str(tmp_path / "explicit"))
+    assert codegen.cache_dir() == tmp_path / "explicit"
+
+
+def test_build_solver_compiles_the_config_once(capsys):
+    # The session's cache (tests/conftest.py): the daemon tests load what this builds.
+    assert main(["build-solver"]) == 0
+    assert main(["build-solver"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "loaded from the cache" in out[-1]
+
+
+def test_bench_rows_name_their_variant_and_one_default_per_horizon():
+    result = bench.benchmark((5,), 6, seed=3)
+    runs = result["runs"]
+    assert isinstance(runs, list)
+    assert {r["variant"] for r in runs} >= {"interpreted", "compiled", "rti"}
+    assert [r["horizon"] for r in runs if r.get("default")] == [5]
+    for r in runs:
+        assert {"solver", "horizon", "p50_ms", "p99_ms", "max_ms", "success_rate",
+                "mean_iterations"} <= set(r)  # fmt: skip
+    assert set(result["speedup_vs_ipopt"]) == {"5"}  # type: ignore[arg-type]
