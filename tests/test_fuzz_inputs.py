@@ -749,9 +749,13 @@ class FakeBus:
         self._samples = deque(samples)
         self.drained = asyncio.Event()
         self.dropped = 0
+        self.verdicts: list[Mapping[str, Any]] = []
 
     def classify(self, key: str) -> tuple[str, str | None]:
         return self._real.classify(key)
+
+    def publish_shot_verdict(self, verdict: Mapping[str, Any]) -> None:
+        self.verdicts.append(verdict)
 
     async def next_sample(self) -> ReceivedSample:
         if not self._samples:

@@ -8,6 +8,8 @@ status and plans out. JSON payloads, one versioned schema per key:
 - out ``<prefix>/lens/command``: ``cinepilot/lens_command/1``
 - out ``<prefix>/status``: ``cinepilot/status/1`` (see :mod:`cinepilot.daemon.service`)
 - out ``<prefix>/plan``: ``cinepilot/plan/1``
+- out ``<prefix>/shot/verdict``: ``cinepilot/shot_verdict/1``, the daemon's answer to every
+  shot message (see :func:`shot_verdict_body`)
 
 Zenoh callbacks run on Zenoh's threads: they only copy the bytes into a bounded asyncio
 queue (oldest dropped and counted), and all parsing happens on the event loop.
@@ -16,9 +18,10 @@ queue (oldest dropped and counted), and all parsing happens on the event loop.
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +39,7 @@ from cinepilot.messages.lens import LensCommand, encode
 SHOT_SCHEMA = "cinepilot/shot/1"
 STATUS_SCHEMA = "cinepilot/status/1"
 PLAN_SCHEMA = "cinepilot/plan/1"
+SHOT_VERDICT_SCHEMA = "cinepilot/shot_verdict/1"
 
 
 class BusError(RuntimeError):
@@ -89,7 +93,7 @@ class ZenohBus:
         self._bridge: SampleBridge | None = None
         self._subscribers: list[Any] = []
         self._publishers: dict[str, Any] = {}
-        self.published = {"lens_command": 0, "status": 0, "plan": 0}
+        self.published = {"lens_command": 0, "status": 0, "plan": 0, "shot_verdict": 0}
 
     def key(self, suffix: str) -> str:
         return f"{self.prefix}/{suffix}"
@@ -104,6 +108,7 @@ class ZenohBus:
             ("lens_command", "lens/command"),
             ("status", "status"),
             ("plan", "plan"),
+            ("shot_verdict", "shot/verdict"),
         ):
             self._publishers[name] = self.session.declare_publisher(self.key(suffix))
 
@@ -137,6 +142,10 @@ class ZenohBus:
     def publish_plan(self, plan: Mapping[str, Any]) -> None:
         body = {"schema": PLAN_SCHEMA, **plan}
         self._put("plan", json.dumps(_finite_json(body)).encode())
+
+    def publish_shot_verdict(self, verdict: Mapping[str, Any]) -> None:
+        """A :func:`shot_verdict_body` on ``<prefix>/shot/verdict``."""
+        self._put("shot_verdict", json.dumps(_finite_json(verdict)).encode())
 
     def _put(self, name: str, payload: bytes) -> None:
         pub = self._publishers.get(name)
@@ -179,13 +188,44 @@ def parse_shot_message(payload: bytes) -> Mapping[str, Any]:
     return shots
 
 
+def shot_verdict_body(
+    payload: bytes,
+    stamp_s: float,
+    shot_name: str | None,
+    issues: Sequence[tuple[str, str, str]] = (),
+) -> dict[str, Any]:
+    """The daemon's verdict on one shot message, schema ``cinepilot/shot_verdict/1``::
+
+        {"schema": "cinepilot/shot_verdict/1", "stamp_s": 12.3,
+         "payload_sha256": "<hex digest of the shot message's bytes>",
+         "accepted": false, "shot": null,
+         "issues": [{"path": "shots.sequences[0].duration_s", "value": "-1.0",
+                     "message": "Input should be greater than 0"}]}
+
+    ``payload_sha256`` names the message answered (a sender hashes what it put and waits
+    for that digest: shot/1 needs no request id). ``shot`` is the accepted script's name;
+    ``issues`` (path, value found, what is allowed) are those of ``cinepilot check``,
+    empty when accepted. ``stamp_s`` is the daemon's clock.
+    """
+    return {
+        "schema": SHOT_VERDICT_SCHEMA,
+        "stamp_s": stamp_s,
+        "payload_sha256": hashlib.sha256(payload).hexdigest(),
+        "accepted": not issues,
+        "shot": shot_name if not issues else None,
+        "issues": [{"path": p, "value": v, "message": m} for p, v, m in issues],
+    }
+
+
 __all__ = [
     "PLAN_SCHEMA",
     "SHOT_SCHEMA",
+    "SHOT_VERDICT_SCHEMA",
     "STATUS_SCHEMA",
     "BusError",
     "ZenohBus",
     "ZenohSessionError",
     "parse_shot_message",
     "session_config",
+    "shot_verdict_body",
 ]

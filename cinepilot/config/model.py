@@ -32,6 +32,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from cinepilot.config.errors import SEMANTIC_ERROR_TYPE, ConfigError, ConfigIssue
+from cinepilot.config.ground import ConsoleConfig, FoxgloveConfig
 from cinepilot.config.shots_model import ShotsConfig
 from cinepilot.config.types import (
     Identifier,
@@ -543,6 +544,10 @@ class CinepilotConfig(Section):
     """Target tracking."""
     shots: ShotsConfig
     """The shot script."""
+    console: ConsoleConfig = Field(default_factory=ConsoleConfig)
+    """The ground console (``cinepilot console``): where it serves, TLS and credentials."""
+    foxglove: FoxgloveConfig = Field(default_factory=FoxgloveConfig)
+    """The daemon's live Foxglove WebSocket server and Foxglove channels in the log."""
 
     @model_validator(mode="after")
     def _across_sections(self) -> CinepilotConfig:

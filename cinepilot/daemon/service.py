@@ -37,7 +37,13 @@ from cinepilot.adapters.vehicle import (
     VehicleLinkError,
     open_vehicle_link,
 )
-from cinepilot.adapters.zenoh_bus import BusError, ZenohBus, parse_shot_message, session_config
+from cinepilot.adapters.zenoh_bus import (
+    BusError,
+    ZenohBus,
+    parse_shot_message,
+    session_config,
+    shot_verdict_body,
+)
 from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
@@ -306,14 +312,28 @@ class Daemon:
             except (BusError, ConfigError) as exc:
                 self._reject("shot:invalid")
                 self.event("shot", f"rejected: {str(exc)[:300]}")
+                issues = (
+                    [(i.path, i.value, i.message) for i in exc.issues]
+                    if isinstance(exc, ConfigError)
+                    else [("(message)", "(the shot message)", str(exc))]
+                )
+                self._publish_shot_verdict(sample.payload, None, issues)
                 return
             self.config = config
             self.script = config.shot_script()
             self.script_start_s = self.now()
             self.counters["shots_accepted"] += 1
             self.event("shot", f"new shot script {self.script.name!r}")
+            self._publish_shot_verdict(sample.payload, self.script.name, [])
         else:
             self._reject("unknown_key")
+
+    def _publish_shot_verdict(
+        self, payload: bytes, name: str | None, issues: list[tuple[str, str, str]]
+    ) -> None:
+        """Answer a shot message on ``shot/verdict`` (ground tools wait for it)."""
+        if self.bus is not None:
+            self.bus.publish_shot_verdict(shot_verdict_body(payload, self.now(), name, issues))
 
     def _log_track(self, target_id: str | None, now: float, ok: bool, reason: str | None) -> None:
         """What validation made of a track, with the filter's estimate it led to."""
@@ -693,6 +713,11 @@ class Daemon:
             "state": self.decision.state.value,
             "reason": self.decision.reason,
             "shot": self.script.name,
+            # Seconds into the shot script (None before it starts): the ground tools' timeline.
+            "script_time_s": None if self.script_start_s is None else now - self.script_start_s,
+            "position_ned_m": (
+                list(tel.local_position.position_ned_m) if tel and tel.local_position else None
+            ),
             "link": {
                 "alive": bool(self.link and self.link.link_alive),
                 "heartbeat_age_s": _f(tel.heartbeat_age_s) if tel else None,
