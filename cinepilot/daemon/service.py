@@ -22,7 +22,7 @@ import math
 import signal
 import time
 from collections import Counter, deque
-from collections.abc import Awaitable, Callable, Coroutine
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,10 +31,13 @@ from typing import Any
 import numpy as np
 
 from cinepilot.adapters.vehicle import (
+    ArmingReadiness,
     FlightMode,
     LinkSettings,
     VehicleLink,
     VehicleLinkError,
+    arming_readiness,
+    identity_problem,
     open_vehicle_link,
 )
 from cinepilot.adapters.zenoh_bus import (
@@ -49,13 +52,14 @@ from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
 from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
 from cinepilot.control.fallback import hold_plan
-from cinepilot.control.mpc import CineMpc, PinnedLens
+from cinepilot.control.mpc import PinnedLens
 from cinepilot.control.plan import Plan, SolveFailure
 from cinepilot.control.safety import (
     clamp_gimbal_command,
     clamp_lens_setpoint,
     clamp_vehicle_setpoint,
 )
+from cinepilot.control.solver_process import SolverProcess, SolverProcessError
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray, camera_rotation, camera_rpy
 from cinepilot.daemon.engagement import Decision, Engagement, EngagementInputs, decide
@@ -87,6 +91,8 @@ class DaemonOptions:
     lens_max_age_s: float = 1.0
     px4_takeover_lockout_s: float = 5.0
     distance_margin_m: float = 0.5
+    #: The plan stays this far inside the altitude band: the vehicle lags its setpoints.
+    altitude_margin_m: float = 0.5
     #: Print events on stdout (the service's journal); always in the flight log.
     echo_events: bool = True
 
@@ -100,6 +106,12 @@ def _within(bounds: Any, value: float, relative_tolerance: float) -> bool:
     low = bounds.low * (1.0 - relative_tolerance)
     high = bounds.high * (1.0 + relative_tolerance)
     return bool(low <= value <= high)
+
+
+def _inset(bounds: Any, margin: float) -> Any:
+    """``bounds`` shrunk by ``margin`` at each end (never past their middle)."""
+    margin = min(margin, 0.25 * (bounds.high - bounds.low))
+    return replace(bounds, low=bounds.low + margin, high=bounds.high - margin)
 
 
 def _f(v: float) -> float | None:
@@ -121,6 +133,7 @@ class Daemon:
                 safety,
                 min_target_distance_m=safety.min_target_distance_m + options.distance_margin_m,
                 geofence_radius_m=max(safety.geofence_radius_m - options.distance_margin_m, 1.0),
+                altitude_m=_inset(safety.altitude_m, options.altitude_margin_m),
             ),
         )
         self.camera = config.camera_model()
@@ -141,18 +154,22 @@ class Daemon:
         self.hold_setpoint: VehicleSetpoint | None = None
         self.left_guided_s = -math.inf
         self.gimbal_controlled = False
+        self._autostart_failed = False
+        self._identity_said: str | None = None
         self.last_plan_result: Plan | SolveFailure | None = None
         self.targets_fresh = False
         self._track_logged: dict[str, float] = {}
         self._targets_cache: tuple[float, list[FloatArray]] = (-math.inf, [])
         self._tasks: list[asyncio.Task[None]] = []
+        # Waits, off the loop, for the solver process to build its problem; the solves
+        # themselves run in that process (cinepilot.control.solver_process).
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cinepilot-mpc")
         self.link: VehicleLink | None = None
         self.bus: ZenohBus | None = None
         self.session: Any = None
         self.recorder: FlightRecorder | None = None
         self.notifier = SdNotifier()
-        self.mpc: CineMpc | None = None
+        self.mpc: SolverProcess | None = None
 
     # ------------------------------------------------------------------ time and logging
     def now(self) -> float:
@@ -209,10 +226,20 @@ class Daemon:
 
     async def _start(self, loop: asyncio.AbstractEventLoop) -> None:
         pinned = PinnedLens() if self.options.baseline else None
-        # Building the NLP takes a moment; do it off the loop.
-        self.mpc = await loop.run_in_executor(
-            self._executor, lambda: CineMpc(self.mpc_settings, self.camera, pinned_lens=pinned)
-        )
+        # The MPC runs in its own process, so nothing in this one slows a solve. Building
+        # it loads the compiled solver code from the cache, or compiles it the first time
+        # (seconds; `cinepilot build-solver` does it ahead): said with its time.
+        mpc = SolverProcess(
+            self.mpc_settings, self.camera, pinned_lens=pinned,
+            progress=lambda line: loop.call_soon_threadsafe(self.event, "solver", line),
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        try:
+            await loop.run_in_executor(self._executor, mpc.start)
+        except SolverProcessError as exc:
+            raise DaemonError(str(exc)) from exc
+        self.mpc = mpc
+        self.event("solver", f"ready in {time.perf_counter() - t0:.1f} s: {mpc.code_status}")
         v = self.config.vehicle
         if v.backend == "mavsdk":
             connection = v.mavsdk_address()
@@ -231,6 +258,7 @@ class Daemon:
             allow_flight_commands=bool(v.allow_arming or v.allow_takeoff or v.allow_mode_change),
             # The link adds angle feedback to the planned rates: it must respect the limit too.
             gimbal_max_rate_rad_s=self.settings.safety.max_gimbal_rate_rad_s,
+            gimbal_report_frame=v.gimbal_report_frame,
         )
         try:
             self.link = open_vehicle_link(v.backend, settings)
@@ -249,13 +277,24 @@ class Daemon:
             raise DaemonError(f"zenoh: {exc}") from exc
 
     async def _stop_after(self, duration_s: float) -> None:
-        await asyncio.sleep(duration_s)
-        self.event("stop", f"duration {duration_s:.0f} s reached")
+        """Stop ``duration_s`` into the shot script (land first where allowed).
+
+        The script starts when cinepilot first flies the vehicle; a vehicle that takes a
+        minute to become ready (ArduPilot's EKF) must not eat the script's time. If it
+        never starts, the run ends once the autostart gave up or after the arming wait.
+        """
+        limit_s = self.config.vehicle.arming_wait_s + 120.0
+        await self._wait(lambda: self.script_start_s is not None or self._autostart_failed, limit_s)
+        if self.script_start_s is not None:
+            await asyncio.sleep(max(0.0, self.script_start_s + duration_s - self.now()))
+            self.event("stop", f"duration {duration_s:.0f} s of shot script reached")
+        else:
+            self.event("stop", "the shot script never started: stopping")
         if self.options.land_at_end and self.config.vehicle.allow_mode_change and self.link:
             with contextlib.suppress(VehicleLinkError):
                 result = await self.link.land()
                 self.event("land", result.describe())
-                await self._wait(lambda: not self._airborne(), 30.0)
+                await self._wait(lambda: not self._airborne(), 60.0)
         self.stop_event.set()
 
     async def _shutdown(self) -> None:
@@ -273,6 +312,8 @@ class Daemon:
             self.bus.close()
         if self.session is not None:
             self.session.close()
+        if self.mpc is not None:
+            await self.mpc.close()
         self._executor.shutdown(wait=True, cancel_futures=True)
         self.event("exit", "stopped commanding, gimbal released, log flushed")
         if self.recorder is not None:
@@ -476,7 +517,7 @@ class Daemon:
             self._reject("reference")
             self.event("reference", str(exc)[:200])
             return
-        result = await loop.run_in_executor(self._executor, mpc.solve, x, ref, t, plan)
+        result = await mpc.solve(x, ref, t, plan)
         self.last_mpc_tick_s = self.now()
         self.last_plan_result = result
         if result.stats is not None:
@@ -696,6 +737,8 @@ class Daemon:
     def status(self) -> dict[str, Any]:
         now = self.now()
         tel = self.link.telemetry if self.link else None
+        readiness = self.readiness()
+        identity = self._check_identity()
         solves = list(self.solve_ms)
         result = self.last_plan_result
         costs = (
@@ -724,6 +767,11 @@ class Daemon:
                 "mode": tel.flight_mode.value if tel else None,
                 "armed": bool(tel and tel.armed),
                 "airborne": bool(tel and tel.airborne),
+                # Why the vehicle cannot be armed yet (EKF, pre-arm), as the autopilot says.
+                "ready_to_arm": readiness.ready,
+                "waiting_for": readiness.waiting_for or None,
+                "identity_problem": identity,
+                "gimbal_frame": tel.gimbal_frame_note if tel else None,
             },
             "inputs": {
                 "targets": targets,
@@ -740,6 +788,18 @@ class Daemon:
             "costs": costs,
             "counters": dict(self.counters),
         }
+
+    def _check_identity(self) -> str | None:
+        """The configured-vs-heard vehicle mismatch, said once each time it changes."""
+        link = self.link
+        if link is None:
+            return None
+        problem = identity_problem(link.telemetry, link.settings)
+        if problem != self._identity_said:
+            self._identity_said = problem
+            if problem is not None:
+                self.event("link", problem)
+        return problem
 
     async def _status_loop(self) -> None:
         period = 1.0 / self.options.status_hz
@@ -782,23 +842,69 @@ class Daemon:
             if getattr(result, "accepted", False):
                 self.event("autostart", f"{what}: accepted")
                 return True
-            self.event("autostart", f"{what}: {result.describe()}")
+            text = self.link.telemetry.prearm_text if self.link else None
+            self.event("autostart", f"{what}: {result.describe()}"
+                       + (f"; autopilot says {text!r}" if text else ""))  # fmt: skip
             await asyncio.sleep(0.5)
         return False
 
+    def readiness(self) -> ArmingReadiness:
+        link = self.link
+        if link is None:
+            return ArmingReadiness(False, "the vehicle link")
+        return arming_readiness(link.telemetry, link.settings.autopilot)
+
+    async def _wait_until_ready(self, timeout_s: float) -> bool:
+        """Wait until the vehicle can be armed, saying what it waits for and how long."""
+        link = self.link
+        if link is None:
+            return False
+        t0 = time.monotonic()
+        said, said_at = "", -math.inf
+        async for _ in _ticks(0.25):
+            r = self.readiness()
+            waited = time.monotonic() - t0
+            if r.ready:
+                self.event("autostart", f"vehicle ready to arm after {waited:.1f} s")
+                return True
+            if waited > timeout_s:
+                self.event("autostart", f"gave up after {waited:.0f} s (vehicle.arming_wait_s): "
+                           f"still waiting for {r.waiting_for}")  # fmt: skip
+                return False
+            # A line when the reason changes, and every 10 s while it stays the same.
+            if r.waiting_for != said or time.monotonic() - said_at >= 10.0:
+                said, said_at = r.waiting_for, time.monotonic()
+                self.event("autostart", f"waiting {waited:.0f} s of {timeout_s:.0f} s for "
+                           f"{r.waiting_for}")  # fmt: skip
+        return False
+
     async def _autostart(self) -> None:
-        """The simulator's way in: arm, take off, guided. Only where the config allows."""
+        """The simulator's way in: wait until ready, guided, arm, take off. Only where allowed.
+
+        Arming and the takeoff follow each other at once: both autopilots disarm an armed
+        vehicle that does not take off within a few seconds. A refused step is retried while
+        the vehicle stays ready, up to three rounds; the run then says it gave up, and why.
+        """
         link = self.link
         v = self.config.vehicle
         if link is None or not (v.allow_arming and v.allow_takeoff and v.allow_mode_change):
             self.event("autostart", "not allowed by the config: waiting for the pilot")
             return
-        await self._wait(lambda: link.link_alive and link.telemetry.local_position is not None, 30)
         px4 = v.autopilot == "px4"
-        if not px4:
-            await self._retry("guided mode", link.set_guided_mode)
-        await self._retry("arm", link.arm)
-        await self._retry("takeoff", lambda: link.takeoff(v.takeoff_altitude_m))
+        deadline = time.monotonic() + v.arming_wait_s
+        for _round in range(3):
+            if not await self._wait_until_ready(max(1.0, deadline - time.monotonic())):
+                break
+            if not px4 and not await self._retry("guided mode", link.set_guided_mode, 5):
+                continue
+            if not await self._retry("arm", link.arm, 5):
+                continue
+            if await self._retry("takeoff", lambda: link.takeoff(v.takeoff_altitude_m), 5):
+                break
+        else:
+            self._autostart_failed = True
+            self.event("autostart", "gave up: the vehicle refused to arm and take off")
+            return
 
         def climbed() -> bool:
             # At the asked altitude, or settled at the autopilot's own takeoff altitude.
@@ -810,10 +916,21 @@ class Daemon:
 
         reached = await self._wait(climbed, 60.0)
         self.event("autostart", f"takeoff altitude {'reached' if reached else 'not reached'}")
+        if not reached and not self._airborne():
+            self._autostart_failed = True
+            self.event("autostart", "gave up: the vehicle did not climb after the takeoff")
+            return
         if px4:
             # Setpoints are streaming (READY on PX4), so OFFBOARD will be accepted.
             await asyncio.sleep(1.5)
             await self._retry("offboard", link.set_guided_mode)
+
+
+async def _ticks(period_s: float) -> AsyncIterator[None]:
+    """Yield at once, then every ``period_s`` (a polling cadence for diagnostics)."""
+    while True:
+        yield None
+        await asyncio.sleep(period_s)
 
 
 def hold_plan_from(x: FloatArray, now_s: float, settings: Any) -> Plan:
