@@ -11,8 +11,10 @@ import argparse
 import asyncio
 import contextlib
 import signal
+import subprocess
 import sys
-from typing import TYPE_CHECKING
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from cinepilot.config.model import CinepilotConfig
@@ -94,3 +96,23 @@ async def serve(config: CinepilotConfig, host: str, port: int) -> int:
         await server.close()
         await link.close()
     return 0
+
+
+def start_beside_sim(
+    listen: str, config_path: Path, out: Path, env: dict[str, str], logs: list[Any]
+) -> subprocess.Popen[bytes]:
+    """``cinepilot console`` as a child of ``cinepilot sim`` (its log ``out/console.log``,
+    appended to ``logs`` for the caller to close); prints the page's URL."""
+    from cinepilot.config.ground import parse_listen
+
+    host, port = parse_listen(listen)
+    log = open(out / "console.log", "wb")  # noqa: SIM115 - the caller closes it
+    logs.append(log)
+    cmd = [sys.executable, "-m", "cinepilot", "console", "-c", str(config_path),
+           "--listen", listen]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                            stdin=subprocess.DEVNULL)  # fmt: skip
+    shown = f"[{host}]" if ":" in host else host
+    print(f"cinepilot sim: console at http://{shown}:{port}/ (log {out / 'console.log'})",
+          flush=True)  # fmt: skip
+    return proc

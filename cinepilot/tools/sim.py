@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-c", "--config", default="sim", help="config file or shipped name")
     parser.add_argument("--seed", type=int, default=0, help="seed of the scene's noise")
     parser.add_argument("--no-frames", action="store_true", help="skip the rendered frames")
+    parser.add_argument("--console", metavar="HOST:PORT", default=None,
+                        help="also serve cinepilot console there, e.g. 127.0.0.1:8765")  # fmt: skip
 
 
 def _free_udp_port() -> int:
@@ -112,6 +114,10 @@ def run(args: argparse.Namespace) -> int:
             log = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             logs.append(log)
             procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env))
+        if args.console:
+            from cinepilot.tools.console import start_beside_sim
+
+            procs.append(start_beside_sim(args.console, cfg_path, out, env, logs))
         daemon = procs[1]
         _follow(out / "daemon.log", daemon, args.duration + setup_s + 60.0)
     finally:

@@ -427,13 +427,18 @@ function drawMap(m) {
   const g = c.getContext("2d");
   const W = c.width, H = c.height;
   g.clearRect(0, 0, W, H);
-  const R = m.geofence_radius_m * 1.1;
+  // Zoomed to what is there (at least 20 m across), never wider than the geofence.
+  const pts = [[0, 0], ...m.path, ...m.targets.map((t) => [t.north_m, t.east_m])];
+  if (m.vehicle) pts.push(m.vehicle);
+  const far = Math.max(...pts.map((p) => Math.hypot(p[0] || 0, p[1] || 0)));
+  const R = Math.min(m.geofence_radius_m * 1.1, Math.max(20, far * 1.4));
   const s = Math.min(W, H) / (2 * R);
   // north up, east right
   const P = (n, e) => [W / 2 + e * s, H / 2 - n * s];
   g.strokeStyle = "#ef5350"; g.setLineDash([4, 4]);
   g.beginPath(); g.arc(W / 2, H / 2, m.geofence_radius_m * s, 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
   g.fillStyle = "#fff"; g.font = "12px sans-serif";
+  g.fillText(`${Math.round(R)} m centre to edge · geofence ${m.geofence_radius_m} m`, 8, H - 8);
   const [hx, hy] = P(0, 0); g.fillRect(hx - 3, hy - 3, 6, 6); g.fillText("home", hx + 5, hy + 12);
   if (m.fov) {
     const [ox, oy] = P(m.fov.origin[0], m.fov.origin[1]);
