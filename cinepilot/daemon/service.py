@@ -170,6 +170,7 @@ class Daemon:
         self.recorder: FlightRecorder | None = None
         self.notifier = SdNotifier()
         self.mpc: SolverProcess | None = None
+        self.foxglove: Any = None  # cinepilot.daemon.foxglove_live.FoxgloveOutput
 
     # ------------------------------------------------------------------ time and logging
     def now(self) -> float:
@@ -192,7 +193,11 @@ class Daemon:
                 loop.add_signal_handler(sig, self.stop_event.set)
         self.options.log_dir.mkdir(parents=True, exist_ok=True)
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.recorder = FlightRecorder(self.options.log_dir / f"flight-{stamp}.mcap")
+        # Foxglove's well-known schemas (3D scene, predicted frame) beside the JSON channels.
+        encoded = _foxglove_channels() if self.config.foxglove.log_scene else {}
+        self.recorder = FlightRecorder(
+            self.options.log_dir / f"flight-{stamp}.mcap", encoded_channels=encoded
+        )
         try:
             await self._start(loop)
             self.notifier.ready()
@@ -201,6 +206,12 @@ class Daemon:
             self._spawn(self._mpc_loop())
             self._spawn(self._stream_loop())
             self._spawn(self._status_loop())
+            if self.config.foxglove.listen is not None or self.config.foxglove.log_scene:
+                from cinepilot.daemon.foxglove_live import FoxgloveOutput
+
+                self.foxglove = FoxgloveOutput(self)
+                self.foxglove.start()
+                self._spawn(self.foxglove.run())
             if self.options.autostart:
                 self._spawn(self._autostart())
             if self.options.duration_s is not None:
@@ -303,6 +314,8 @@ class Daemon:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
         self._tasks.clear()
+        if self.foxglove is not None:
+            self.foxglove.close()
         if self.link is not None:
             if self.gimbal_controlled:
                 with contextlib.suppress(VehicleLinkError, asyncio.TimeoutError):
@@ -931,6 +944,12 @@ async def _ticks(period_s: float) -> AsyncIterator[None]:
     while True:
         yield None
         await asyncio.sleep(period_s)
+
+
+def _foxglove_channels() -> dict[str, Any]:
+    from cinepilot.recorder.foxglove import encoded_channels
+
+    return dict(encoded_channels())
 
 
 def hold_plan_from(x: FloatArray, now_s: float, settings: Any) -> Plan:

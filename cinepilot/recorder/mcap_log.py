@@ -29,6 +29,12 @@ the crashed run is still there.
 I/O errors while flying (disk full, SD card gone) are counted in :attr:`FlightRecorder.stats`
 and never raised into the control loop; the recorder retries with a new segment later.
 Programming errors (unknown channel, a payload that is not JSON) raise at once.
+
+Besides the JSON channels, a log may carry *encoded* channels (``encoded_channels``):
+messages already serialised by their producer, e.g. Foxglove's well-known protobuf
+schemas (:mod:`cinepilot.recorder.foxglove`), written with :meth:`FlightRecorder.write_encoded`.
+They get the same chunks, flushes and rotation; :func:`read_log` returns the JSON
+channels only (read the others with ``mcap``'s own readers and decoders).
 """
 
 from __future__ import annotations
@@ -157,6 +163,19 @@ class _ChannelSpec:
     schema_name: str
     schema_data: bytes
     required: frozenset[str]
+    schema_encoding: str = "jsonschema"
+    message_encoding: str = "json"
+
+
+@dataclass(frozen=True)
+class EncodedSchema:
+    """A channel whose messages arrive serialised: its schema and both encodings (MCAP's
+    names, e.g. ``"protobuf"`` schema and message encoding with a FileDescriptorSet)."""
+
+    name: str
+    encoding: str
+    data: bytes
+    message_encoding: str
 
 
 # --------------------------------------------------------------------------- encoding
@@ -357,6 +376,7 @@ class FlightRecorder:
         fsync: FsyncMode = FsyncMode.BACKGROUND,
         compress: bool = True,
         metadata: Mapping[str, str] | None = None,
+        encoded_channels: Mapping[str, EncodedSchema] | None = None,
     ) -> None:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise RecorderConfigError(f"flush_interval_s must be > 0, got {flush_interval_s!r}")
@@ -365,6 +385,12 @@ class FlightRecorder:
         if max_segments is not None and max_segments < 1:
             raise RecorderConfigError(f"max_segments must be >= 1 or None, got {max_segments}")
         self._specs = _channel_specs(channels)
+        for topic, enc in (encoded_channels or {}).items():
+            if topic in self._specs:
+                raise RecorderConfigError(f"{topic}: declared as a JSON and an encoded channel")
+            self._specs[topic] = _ChannelSpec(
+                topic, enc.name, enc.data, frozenset(), enc.encoding, enc.message_encoding
+            )
         self._path = Path(path)
         self._flush_interval_s = float(flush_interval_s)
         self._clock = clock
@@ -442,12 +468,30 @@ class FlightRecorder:
         spec = self._specs.get(channel)
         if spec is None:
             raise UnknownChannelError(channel, list(self._specs))
+        if spec.message_encoding != "json":
+            raise PayloadError(f"{channel} is an encoded channel: use write_encoded")
         stamp_ns = _stamp_ns(stamp_s)
         data = encode_payload(payload)
         if not spec.required.issubset(payload):
             missing = sorted(spec.required.difference(payload))
             raise PayloadError(f"{channel}: payload misses required fields {missing}")
+        self._add(channel, stamp_ns, data)
 
+    def write_encoded(self, channel: str, stamp_s: float, data: bytes) -> None:
+        """Log already serialised ``data`` on an encoded channel (see ``encoded_channels``).
+
+        Raises like :meth:`write`; never raises for I/O errors.
+        """
+        if self._closed:
+            raise RecorderClosedError(f"flight log {self._path} is closed")
+        spec = self._specs.get(channel)
+        if spec is None:
+            raise UnknownChannelError(channel, list(self._specs))
+        if spec.message_encoding == "json":
+            raise PayloadError(f"{channel} is a JSON channel: use write")
+        self._add(channel, _stamp_ns(stamp_s), bytes(data))
+
+    def _add(self, channel: str, stamp_ns: int, data: bytes) -> None:
         now = self._clock()
         if self._writer is None and not self._recover(now):
             self._dropped += 1
@@ -523,8 +567,12 @@ class FlightRecorder:
             writer.start(profile="", library=f"cinepilot-recorder {LIBRARY_IDENTIFIER}")
             ids: dict[str, int] = {}
             for spec in self._specs.values():
-                schema_id = writer.register_schema(spec.schema_name, "jsonschema", spec.schema_data)
-                ids[spec.topic] = writer.register_channel(spec.topic, "json", schema_id)
+                schema_id = writer.register_schema(
+                    spec.schema_name, spec.schema_encoding, spec.schema_data
+                )
+                ids[spec.topic] = writer.register_channel(
+                    spec.topic, spec.message_encoding, schema_id
+                )
             if self._metadata or self._next_index > 1:
                 meta = {**self._metadata, "segment": str(self._next_index - 1)}
                 writer.add_metadata("cinepilot", meta)
@@ -640,7 +688,7 @@ def _channel_specs(channels: Mapping[str, Mapping[str, Any]]) -> dict[str, _Chan
 
 
 def read_log(path: Path) -> Iterator[LogMessage]:
-    """The messages of one log file in file order: (channel, log time [s], payload).
+    """The JSON messages of one log file in file order: (channel, log time [s], payload).
 
     A closed file is read through its index; an unfinished one (crash, power cut, still
     being written) is scanned from the start up to its first incomplete or corrupt record.
@@ -689,6 +737,8 @@ def _read_indexed(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
         file.seek(0)
         reader = make_reader(file)
         for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.message_encoding != "json":
+                continue
             yield LogMessage(channel.topic, message.log_time / 1e9, json.loads(message.data))
     except (McapError, ValueError, struct.error) as exc:
         raise LogFormatError(f"{path}: corrupt closed log: {exc}") from exc
@@ -704,6 +754,8 @@ def _scan(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
     if magic != MCAP_MAGIC:
         raise LogFormatError(f"{path} is not an MCAP file")
     topics: dict[int, str] = {}
+    # Channels of other encodings (Foxglove protobuf): known, skipped.
+    encoded: set[int] = set()
     while True:
         head = file.read(9)
         if len(head) < 9:
@@ -720,8 +772,12 @@ def _scan(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
         if opcode == Opcode.CHANNEL:
             channel = Channel.read(ReadDataStream(BytesIO(body)))
             topics[channel.id] = channel.topic
+            if channel.message_encoding != "json":
+                encoded.add(channel.id)
         elif opcode == Opcode.MESSAGE:
             message = Message.read(ReadDataStream(BytesIO(body)), length)
+            if message.channel_id in encoded:
+                continue
             decoded = _decode(topics, message)
             if decoded is None:
                 return
@@ -735,7 +791,11 @@ def _scan(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
             for record in records:
                 if isinstance(record, Channel):
                     topics[record.id] = record.topic
+                    if record.message_encoding != "json":
+                        encoded.add(record.id)
                 elif isinstance(record, Message):
+                    if record.channel_id in encoded:
+                        continue
                     decoded = _decode(topics, record)
                     if decoded is None:
                         return
