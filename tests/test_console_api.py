@@ -208,6 +208,16 @@ async def command_line_checks(system: Any, tmp_path: Path) -> None:
     assert status["shot"] == "pushed from the command line"
     code, out, err = await cli("status", "-c", str(cfg))
     assert code == 0 and status["state"] in out.split()[0]
+    # --follow: one line per status until SIGTERM, then exit 0.
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "cinepilot", "status", "-c", str(cfg), "--follow",
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    lines = [await asyncio.wait_for(proc.stdout.readline(), 60) for _ in range(3)]
+    assert all(b"| link alive" in line for line in lines), lines
+    proc.terminate()
+    assert await asyncio.wait_for(proc.wait(), 30) == 0
 
 
 def test_api_answers_503_until_a_status_arrived(tmp_path: Path) -> None:

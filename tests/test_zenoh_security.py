@@ -426,7 +426,8 @@ def test_shipped_secure_config_is_tls_mtls_deny_by_default() -> None:
         for key in rule["key_exprs"]
     }
     ins = {"perception": ["targets/**"], "lens": ["lens/state"], "director": ["shot"]}
-    outs = {"lens": ["lens/command"], "director": ["status", "plan"]}
+    outs = {"lens": ["lens/command"],
+            "director": ["status", "plan", "shot/verdict", "targets/**"]}  # fmt: skip
     expected: set[tuple[str, str, str, str]] = set()
     for who, suffixes in ins.items():
         for s in suffixes:

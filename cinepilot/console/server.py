@@ -376,7 +376,12 @@ class ConsoleServer:
             "frame": frame,
             "map": map_view(self.config, plan, pose,
                             vehicle if isinstance(vehicle, list) else None, targets),
-            "timeline": timeline_view(link.script, script_time),
+            "timeline": {
+                **timeline_view(link.script, script_time),
+                # A script pushed before this console started: its name only.
+                "known": status is None or status.get("shot") == link.script.name,
+                "daemon_shot": None if status is None else status.get("shot"),
+            },
             "verdict": self._last_verdict or link.last_verdict,
             "counters": dict(link.counters),
         })  # fmt: skip

@@ -343,6 +343,10 @@ function renderTimeline(tl) {
     box.append(d);
   });
   const cur = tl.current === null ? null : tl.sequences[tl.current];
+  if (!tl.known) {
+    $("timeline-text").textContent = `flying "${tl.daemon_shot}" (sent before this console started: its timeline is not known here)`;
+    return;
+  }
   $("timeline-text").textContent = cur
     ? `${tl.name || "script"}: ${cur.name} · t = ${fmt(tl.script_time_s, 1, " s")} · ` +
       (tl.finished ? "script finished (holding)" : tl.time_left_s === null ? "until replaced" : `${fmt(tl.time_left_s, 1, " s")} left`)
