@@ -7,6 +7,7 @@ import logging
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from cinepilot.cli import main
 from cinepilot.control import codegen
@@ -124,3 +125,60 @@ def test_bench_rows_name_their_variant_and_one_default_per_horizon():
         assert {"solver", "horizon", "p50_ms", "p99_ms", "max_ms", "success_rate",
                 "mean_iterations"} <= set(r)  # fmt: skip
     assert set(result["speedup_vs_ipopt"]) == {"5"}  # type: ignore[arg-type]
+
+
+def test_rti_residuals_describe_the_nlps_objective():
+    import casadi as ca
+
+    from cinepilot.control import rti
+
+    mpc = CineMpc(MpcSettings(rescue_solver=None), CAMERA)
+    w, p = mpc._nlp["x"], mpc._nlp["p"]
+    f = ca.Function("f", [w, p], [mpc._nlp["f"]])
+    f_gn = ca.Function("f_gn", [w, p], [rti.objective_from_residuals(mpc, w, p)])
+    x, ref = _problem(mpc.settings)
+    p_num, _ = mpc.parameters(x, ref, np.zeros(3))
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        w_num = mpc.initial_guess(x, None, 0.0) + rng.normal(0.0, 0.2, mpc._nw)
+        a, b = float(f(w_num, p_num)), float(f_gn(w_num, p_num))
+        assert b == pytest.approx(a, rel=1e-9)
+
+
+def test_rti_mode_is_a_validated_config_key():
+    from cinepilot.config import ConfigError, parse_config
+    from cinepilot.config.shipped import shipped_config_path
+
+    text = shipped_config_path("paper").read_text()
+    assert 'solver = "fatrop"' in text
+    rti = parse_config(text.replace('solver = "fatrop"', 'solver = "fatrop"\nmode = "rti"'))
+    assert rti.mpc_settings().mode == "rti"
+    assert parse_config(text).mpc_settings().mode == "full"
+    with pytest.raises(ConfigError) as info:
+        parse_config(text.replace('solver = "fatrop"', 'solver = "fatrop"\nmode = "fast"'))
+    assert info.value.issues[0].path == "mpc.mode"
+
+
+def test_hard_problems_are_recorded_and_read_back(tmp_path):
+    from cinepilot.control.plan import SolveFailure
+    from cinepilot.control.problems import ProblemRecorder, read_problems
+
+    mpc = CineMpc(MpcSettings(rescue_solver=None), CAMERA)
+    x, ref = _problem(mpc.settings)
+    recorder = ProblemRecorder(tmp_path / "hard.jsonl", slow_ms=1e9)
+    cold = _plan(mpc.solve(x, ref, 0.0))
+    recorder.observe(x, ref, 0.0, None, cold)  # no previous plan: an engagement
+    warm = _plan(mpc.solve(x, ref, 0.3, cold))
+    recorder.observe(x, ref, 0.3, cold, warm)  # neither slow nor failed: not kept
+    starved = mpc.solve(x, ref, 0.6, warm, time_budget_s=0.0)
+    assert isinstance(starved, SolveFailure)
+    recorder.observe(x, ref, 0.6, warm, starved)
+    problems = read_problems(tmp_path / "hard.jsonl")
+    assert [p.label.split()[0] for p in problems] == ["cold", "failed"]
+    again = problems[1]
+    assert again.warm_start is not None
+    np.testing.assert_array_equal(again.warm_start.states, warm.states)
+    np.testing.assert_array_equal(again.state, x)
+    assert again.reference.steps[0].points[0].desired_px == ref.steps[0].points[0].desired_px
+    replay = _plan(mpc.solve(again.state, again.reference, again.now_s, again.warm_start))
+    assert replay.horizon == mpc.horizon

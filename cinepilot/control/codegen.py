@@ -43,6 +43,7 @@ DEFAULT_FLAGS: tuple[str, ...] = ("-O1", "-pipe")
 #: Modules whose source writes the NLP's expressions: an edit to any invalidates the cache.
 EXPRESSION_MODULES: tuple[str, ...] = (
     "control/mpc.py",
+    "control/rti.py",
     "core/model.py",
     "core/costs.py",
     "core/camera.py",
@@ -140,7 +141,7 @@ def ensure_library(
     generate: Callable[[str], None],
     compiler: Compiler | None,
     directory: Path | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[str], object] | None = None,
 ) -> CompiledLibrary | None:
     """The compiled library for ``fingerprint``: from the cache, else built now.
 

@@ -36,6 +36,7 @@ from cinepilot.control import codegen
 from cinepilot.control.fallback import continue_plan, hold_plan
 from cinepilot.control.plan import CostBreakdown, FailureReason, Plan, SolveFailure, SolveStats
 from cinepilot.control.references import HorizonReference
+from cinepilot.control.rti import RealTimeIteration
 from cinepilot.control.settings import MpcSettings, SolverName
 from cinepilot.core import costs, model
 from cinepilot.core.camera import CameraModel
@@ -98,7 +99,7 @@ class CineMpc:
         solver: SolverName | None = None,
         pinned_lens: PinnedLens | None = None,
         cache_dir: Path | None = None,
-        progress: Callable[[str], None] | None = None,
+        progress: Callable[[str], object] | None = None,
     ) -> None:
         """Build the problem; with ``settings.compiled``, load its compiled functions from
         ``cache_dir`` (default :func:`codegen.cache_dir`), compiling them first if they are
@@ -173,6 +174,7 @@ class CineMpc:
         self._terms = ca.Function("terms", [w_all, p], [j_dof, j_image, j_pose, j_reg])
 
         nlp = {"x": w_all, "p": p, "f": objective, "g": g_all}
+        self._nlp = nlp
         if self.solver_name == "fatrop":
             opts: dict[str, Any] = {
                 "expand": True,
@@ -207,8 +209,6 @@ class CineMpc:
         inner = "fatrop" if self.solver_name == "fatrop" else "ipopt"
         cold_opts = dict(opts)
         cold_opts[inner] = {**opts[inner], "max_iter": s.max_iterations_cold}
-        rti_opts = dict(opts)
-        rti_opts[inner] = {**opts[inner], "max_iter": s.rti_iterations}
         self._solver = ca.nlpsol("cinempc", self.solver_name, nlp, opts)
         source: Any = nlp
         if s.compiled:
@@ -218,11 +218,14 @@ class CineMpc:
                 # The library holds the expanded functions already.
                 opts = {k: v for k, v in opts.items() if k != "expand"}
                 cold_opts = {k: v for k, v in cold_opts.items() if k != "expand"}
-                rti_opts = {k: v for k, v in rti_opts.items() if k != "expand"}
                 self._solver = ca.nlpsol("cinempc", self.solver_name, source, opts)
                 self._check_loaded(self._solver, library)
         self._cold_solver = ca.nlpsol("cinempc_cold", self.solver_name, source, cold_opts)
-        self._rti_solver = ca.nlpsol("cinempc_rti", self.solver_name, source, rti_opts)
+        self._rti: RealTimeIteration | None = None
+        if s.mode == "rti":
+            self._rti = RealTimeIteration(
+                self, s.compiled and self.library is not None, self._cache_dir, self._progress
+            )
         self._rescue: ca.Function | None = None
         if s.rescue_solver is not None and s.rescue_solver != self.solver_name:
             self._rescue = ca.nlpsol(
@@ -612,31 +615,48 @@ class CineMpc:
             guess = None
         w0 = self.initial_guess(x0, guess, now_s)
         w0 = np.clip(w0, lbw, ubw)
-        # Real-time iteration: from a warm start, a few iterations of the same solver on
-        # the same NLP, and the iterate is flown when it is feasible (the next tick goes
-        # on from it). A cold start has nothing to iterate from: it is solved in full.
-        rti = s.mode == "rti" and guess is not None
-        solver = self._cold_solver if guess is None else self._rti_solver if rti else self._solver
-
+        solver = self._solver if guess is not None else self._cold_solver
         args = {"x0": w0, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
         t0 = time.perf_counter()
-        try:
-            sol = solver(**args)
-        except RuntimeError as exc:
-            return fail(FailureReason.SOLVER_ERROR, f"{self.solver_name} raised: {exc}")
-        elapsed = time.perf_counter() - t0
-        st = solver.stats()
-        success = bool(st.get("success", False))
-        status = str(st.get("return_status", ""))
-        if rti and not success and self._feasible(sol, lbw, ubw, lbg, ubg):
-            success, status = True, f"rti ({status})"
-        stats = SolveStats(
-            solver=self.solver_name,
-            success=success,
-            iterations=int(st.get("iter_count", -1)),
-            solve_time_s=elapsed,
-            status=status,
-        )
+        sol: Any = None
+        stats: SolveStats | None = None
+        rti_iterations = 0
+        if self._rti is not None and guess is not None:
+            # Real-time iteration (rti.py): a few Gauss-Newton SQP steps from the shifted
+            # previous solution; the iterate is flown when it meets every constraint.
+            # Otherwise (and on a cold start, with nothing to iterate from) the full solve
+            # below runs in what is left of the budget.
+            try:
+                it = self._rti.iterate(
+                    w0, p, lbw, ubw, lbg, ubg, s.rti_iterations, _RTI_FEASIBILITY
+                )
+            except RuntimeError:
+                it = None
+            if it is not None:
+                rti_iterations = it.iterations
+                if it.feasible:
+                    sol = {"x": it.w, "g": it.g}
+                    stats = SolveStats(
+                        solver=f"{self.solver_name}:rti",
+                        success=True,
+                        iterations=it.iterations,
+                        solve_time_s=time.perf_counter() - t0,
+                        status="rti",
+                    )
+        if stats is None:
+            try:
+                sol = solver(**args)
+            except RuntimeError as exc:
+                return fail(FailureReason.SOLVER_ERROR, f"{self.solver_name} raised: {exc}")
+            st = solver.stats()
+            stats = SolveStats(
+                solver=self.solver_name if not rti_iterations else f"{self.solver_name}:rti+full",
+                success=bool(st.get("success", False)),
+                iterations=rti_iterations + int(st.get("iter_count", -1)),
+                solve_time_s=time.perf_counter() - t0,
+                status=str(st.get("return_status", "")),
+            )
+        elapsed = stats.solve_time_s
         left = budget - elapsed
         if not stats.success and self._rescue is not None and left > 0.0:
             try:
@@ -677,27 +697,6 @@ class CineMpc:
             costs=CostBreakdown(*terms),
             stats=stats,
             kind="mpc",
-        )
-
-    @staticmethod
-    def _feasible(
-        sol: dict[str, Any],
-        lbw: FloatArray,
-        ubw: FloatArray,
-        lbg: FloatArray,
-        ubg: FloatArray,
-        tol: float = _RTI_FEASIBILITY,
-    ) -> bool:
-        """Every bound and constraint of an iterate met within ``tol`` (and finite)."""
-        w = np.asarray(sol["x"], dtype=float).reshape(-1)
-        g = np.asarray(sol["g"], dtype=float).reshape(-1)
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
-            return False
-        return bool(
-            np.all(w >= lbw - tol)
-            and np.all(w <= ubw + tol)
-            and np.all(g >= lbg - tol)
-            and np.all(g <= ubg + tol)
         )
 
     def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:

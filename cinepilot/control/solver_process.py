@@ -86,6 +86,9 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
     conn.send(("ready", mpc.code_status))
+    from cinepilot.control.problems import ProblemRecorder
+
+    recorder = ProblemRecorder.from_environment()
     while True:
         try:
             req = conn.recv()
@@ -105,6 +108,11 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
             conn.send(result)
         except (BrokenPipeError, OSError):
             return
+        if recorder is not None:
+            # After the reply: recording never delays a plan, and a full disk never
+            # stops the solver.
+            with contextlib.suppress(OSError):
+                recorder.observe(req.state, req.reference, req.now_s, req.warm_start, result)
 
 
 class SolverProcess:

@@ -1,0 +1,297 @@
+"""Real-time iteration (RTI) of the CineMPC NLP: one or a few Gauss-Newton SQP steps per
+tick from the shifted previous solution, the way acados' SQP_RTI works.
+
+Each step linearises the NLP at the current iterate ``w`` and solves the structured QP
+
+    min_dw  1/2 dw' H dw + grad f(w)' dw
+    s.t.    lbg - g(w) <= J_g(w) dw <= ubg - g(w),   lbw - w <= dw <= ubw - w
+
+with HPIPM (a Riccati interior-point QP solver for the stage structure x0, u0, x1, ...,
+the same layout fatrop takes), then ``w += dw``. The gradient and the constraints are
+exact, so a fixed point of the iteration is a KKT point of the very NLP the full solve
+converges on; only the Hessian is approximated (generalised Gauss-Newton): every cost
+term is written as a convex function of a residual (squares, and the pseudo-Huber
+rotation error), H = sum J_r' (d2 phi / dr2) J_r, positive semidefinite by construction
+and without the multipliers an exact Hessian would need. The constraints' curvature is
+dropped, as in acados' GN-RTI.
+
+The residual form below must describe the same objective as :meth:`CineMpc._stage_costs`
+and ``_regularisation``; a test checks that the two agree at random points.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from cinepilot.control import codegen
+from cinepilot.core import costs, model
+from cinepilot.core.geometry import FloatArray, camera_roll_sine
+from cinepilot.core.optics import inverse_far_limit_per_m, near_limit_m
+
+if TYPE_CHECKING:
+    from cinepilot.control.mpc import CineMpc
+
+#: Levenberg term on the Gauss-Newton Hessian: the state blocks are only semidefinite.
+_LEVENBERG = 1e-6
+
+
+@dataclass(frozen=True)
+class RtiResult:
+    w: FloatArray
+    g: FloatArray
+    iterations: int
+    qp_ok: bool
+    feasible: bool
+
+
+def residuals(mpc: CineMpc, w: Any, p: Any) -> tuple[Any, list[tuple[Any, Any, float]]]:
+    """The objective as ``sum(r**2) + sum_i phi_i(e_i)``: the stacked square residuals
+    ``r`` and the pseudo-Huber rotation terms ``(e_i, weight_i, smoothing)``."""
+    s = mpc.settings
+    lay = mpc._layout
+    n = s.horizon
+    stride = model.NX + model.NU
+    reg = s.regularisation
+    sq: list[Any] = []
+    huber: list[tuple[Any, Any, float]] = []
+    for k in range(n + 1):
+        x = w[k * stride : k * stride + model.NX]
+        if k < n:
+            u = w[k * stride + model.NX : (k + 1) * stride]
+            sq.append(ca.sqrt(reg.acceleration) * u[model.ACC])
+            sq.append(ca.sqrt(reg.gimbal_rate) * u[model.OMEGA])
+            sq.append(ca.sqrt(reg.focal_rate) * u[6])
+            sq.append(ca.sqrt(reg.focus_rate) * u[7])
+            sq.append(ca.sqrt(reg.f_number_rate) * u[8])
+        if k == 0:
+            continue
+        rot = model.rotation_of(x)
+        pos = x[model.P]
+        f_mm, focus_m, f_number = x[model.FOCAL], x[model.FOCUS], x[model.APERTURE]
+        o = lay.stage(k)
+        coc = mpc.camera.coc_mm
+        near_err = near_limit_m(f_mm, f_number, focus_m, coc) - p[o]
+        far_err = p[o + 2] * (inverse_far_limit_per_m(f_mm, f_number, focus_m, coc) - p[o + 1])
+        sq.append(ca.sqrt(p[o + 3]) * near_err)
+        sq.append(ca.sqrt(p[o + 4]) * far_err)
+        sq.append(ca.sqrt(reg.camera_roll) * camera_roll_sine(rot))
+        for i in range(lay.max_targets):
+            t = lay.target(k, i)
+            target_pos = p[t : t + 3]
+            sq.append(ca.sqrt(p[t + 4]) * (costs.distance_m(pos, target_pos) - p[t + 3]))
+            desired = ca.reshape(p[t + 5 : t + 14], 3, 3).T
+            huber.append((ca.vec(rot - desired), p[t + 14], s.rotation_norm_smoothing))
+        for j in range(lay.max_points):
+            q = lay.point(k, j)
+            e = costs.image_point_error_px(
+                mpc.camera, rot, pos, f_mm, p[q : q + 3], p[q + 3 : q + 5]
+            )
+            sq.append(ca.sqrt(p[q + 5]) * e)
+    return ca.vertcat(*sq), huber
+
+
+def objective_from_residuals(mpc: CineMpc, w: Any, p: Any) -> Any:
+    r, huber = residuals(mpc, w, p)
+    f = ca.sumsqr(r)
+    for e, weight, eps in huber:
+        f += weight * (ca.sqrt(ca.sumsqr(e) + eps * eps) - eps)
+    return f
+
+
+def qp_function(mpc: CineMpc) -> ca.Function:
+    """``(w, p) -> (H, grad f, g, J_g)`` of the Gauss-Newton QP at ``w``."""
+    nlp = mpc._nlp
+    w, p = nlp["x"], nlp["p"]
+    r, huber = residuals(mpc, w, p)
+    jr = ca.jacobian(r, w)
+    h = 2.0 * ca.mtimes(jr.T, jr)
+    for e, weight, eps in huber:
+        je = ca.jacobian(e, w)
+        s = ca.sqrt(ca.sumsqr(e) + eps * eps)
+        # Hessian of w (|e|_eps - eps) in e: w (I/s - e e'/s^3), positive semidefinite.
+        d2 = weight * (ca.SX.eye(e.shape[0]) / s - ca.mtimes(e, e.T) / s**3)
+        h += ca.mtimes([je.T, d2, je])
+    h += _LEVENBERG * ca.SX.eye(w.shape[0])
+    grad = ca.gradient(nlp["f"], w)
+    # HPIPM reads each stage's dynamics rows as A x_k + B u_k - x_{k+1}: ours are
+    # x_{k+1} - f(x_k, u_k), so the QP sees them negated (see dynamics_sign).
+    g = nlp["g"] * ca.DM(dynamics_sign(mpc))
+    jg = ca.jacobian(g, w)
+    return ca.Function("rti_qp", [w, p], [h, grad, g, jg], ["w", "p"], ["h", "grad", "g", "jg"])
+
+
+def row_kinds(mpc: CineMpc) -> list[str]:
+    """What each row of the NLP's constraint vector is: "dynamics", "initial", or the
+    path constraint's name ("distance", "speed", "geofence", "pitch", "roll")."""
+    n = mpc.settings.horizon
+    path = ["distance"] * mpc.settings.max_targets + ["speed", "geofence", "pitch", "roll"]
+    kinds: list[str] = []
+    for k in range(n + 1):
+        if k < n:
+            kinds += ["dynamics"] * model.NX
+        kinds += ["initial"] * model.NX if k == 0 else path
+    return kinds
+
+
+def dynamics_sign(mpc: CineMpc) -> FloatArray:
+    """-1 on the dynamics rows of the NLP's constraint vector, +1 elsewhere."""
+    return np.array([-1.0 if k == "dynamics" else 1.0 for k in row_kinds(mpc)])
+
+
+def rollout_function(mpc: CineMpc) -> ca.Function:
+    """``w -> w`` with the states re-simulated from x_0 through the model under w's
+    inputs: the plan flown is always a trajectory of the model (the QP's linearised
+    dynamics leave a defect where the rotation turns)."""
+    s = mpc.settings
+    n = s.horizon
+    stride = model.NX + model.NU
+    w = ca.SX.sym("w", mpc._nw)
+    step = model.symbolic_step(s.dt_s)
+    x = w[0 : model.NX]
+    out = []
+    for k in range(n):
+        u = w[k * stride + model.NX : (k + 1) * stride]
+        out += [x, u]
+        x = step(x, u)
+    out.append(x)
+    return ca.Function("rti_rollout", [w], [ca.vertcat(*out)], ["w"], ["w_model"])
+
+
+def constraint_function(mpc: CineMpc) -> ca.Function:
+    """``(w, p) -> g``: the constraints alone, to check the iterate a step ends on."""
+    nlp = mpc._nlp
+    return ca.Function("rti_g", [nlp["x"], nlp["p"]], [nlp["g"]], ["w", "p"], ["g"])
+
+
+class RealTimeIteration:
+    """The compiled QP data function and the HPIPM QP of one CineMpc problem."""
+
+    def __init__(
+        self,
+        mpc: CineMpc,
+        compiled: bool,
+        cache_dir: Path | None,
+        progress: Callable[[str], object] | None,
+    ) -> None:
+        fn = qp_function(mpc)
+        g_fn = constraint_function(mpc)
+        roll_fn = rollout_function(mpc)
+        self.library: codegen.CompiledLibrary | None = None
+        if compiled:
+            compiler = codegen.find_compiler()
+            if compiler is not None:
+                fp = {**mpc.fingerprint(), "rti": "gauss-newton-1"}
+
+                def write(path: str) -> None:
+                    cg = ca.CodeGenerator(Path(path).name)
+                    cg.add(fn)
+                    cg.add(g_fn)
+                    cg.add(roll_fn)
+                    cg.generate(str(Path(path).parent) + "/")
+
+                self.library = codegen.ensure_library(
+                    f"cinempc_rti_n{mpc.settings.horizon}",
+                    fp,
+                    write,
+                    compiler,
+                    cache_dir,
+                    progress,
+                )
+        if self.library is not None:
+            self._fn = ca.external("rti_qp", str(self.library.path))
+            self._g = ca.external("rti_g", str(self.library.path))
+            self._rollout = ca.external("rti_rollout", str(self.library.path))
+        else:
+            self._fn, self._g, self._rollout = fn, g_fn, roll_fn
+        s = mpc.settings
+        n = s.horizon
+        self._sign = dynamics_sign(mpc)
+        h_sp = fn.sparsity_out(0)
+        a_sp = fn.sparsity_out(3)
+        ng = [model.NX] + [mpc._n_path] * n
+        self._qp = ca.conic(
+            "rti_hpipm",
+            "hpipm",
+            {"h": h_sp, "a": a_sp},
+            {
+                "N": n,
+                "nx": [model.NX] * (n + 1),
+                "nu": [model.NU] * n + [0],
+                "ng": ng,
+                "error_on_fail": False,
+                # Infinite bounds become +-1e4 (no variable or step comes near): HPIPM's
+                # default 1e8 leaves a complementarity residual it never gets under.
+                "inf": 1e4,
+                # Residuals of the normalised QP: HPIPM's defaults stop where the flat
+                # directions (velocities, lens rates) are still centimetres off.
+                "hpipm": {
+                    "iter_max": 50,
+                    "mode": "balance",
+                    "res_g_max": 1e-9,
+                    "res_b_max": 1e-9,
+                    "res_d_max": 1e-9,
+                    "res_m_max": 1e-9,
+                },
+            },
+        )
+
+    def iterate(
+        self,
+        w0: FloatArray,
+        p: FloatArray,
+        lbw: FloatArray,
+        ubw: FloatArray,
+        lbg: FloatArray,
+        ubg: FloatArray,
+        steps: int,
+        tol: float,
+    ) -> RtiResult:
+        """Up to ``steps`` Gauss-Newton steps from ``w0``, stopping at the first iterate
+        that meets every bound and constraint within ``tol`` (``feasible``)."""
+        w = w0.copy()
+        neg = self._sign < 0
+        lo = np.where(neg, -ubg, lbg)
+        hi = np.where(neg, -lbg, ubg)
+        g = np.zeros(0)
+        for done in range(1, steps + 1):
+            h, grad, g_dm, jg = self._fn(w, p)
+            g = np.asarray(g_dm, dtype=float).reshape(-1)
+            # The cost's scale (pixels squared times weights: 1e6 and more) is not the
+            # minimiser's business; normalised, HPIPM's absolute tolerances mean something.
+            scale = 1.0 / max(1.0, float(np.max(np.abs(np.asarray(grad)))))
+            h, grad = h * scale, grad * scale
+            sol = self._qp(h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=lbw - w, ubx=ubw - w)
+            dw = np.asarray(sol["x"], dtype=float).reshape(-1)
+            if not (self._qp.stats().get("success", False) and np.all(np.isfinite(dw))):
+                return RtiResult(w, g, done, qp_ok=False, feasible=False)
+            w = np.asarray(self._rollout(w + dw), dtype=float).reshape(-1)
+            # The NLP's own constraint vector (not negated): the plan must meet it.
+            g = np.asarray(self._g(w, p), dtype=float).reshape(-1)
+            if _within(w, g, lbw, ubw, lbg, ubg, tol):
+                return RtiResult(w, g, done, qp_ok=True, feasible=True)
+        return RtiResult(w, g, steps, qp_ok=True, feasible=False)
+
+
+def _within(
+    w: FloatArray,
+    g: FloatArray,
+    lbw: FloatArray,
+    ubw: FloatArray,
+    lbg: FloatArray,
+    ubg: FloatArray,
+    tol: float,
+) -> bool:
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
+        return False
+    return bool(
+        np.all(w >= lbw - tol)
+        and np.all(w <= ubw + tol)
+        and np.all(g >= lbg - tol)
+        and np.all(g <= ubg + tol)
+    )
