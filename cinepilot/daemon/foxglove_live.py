@@ -138,7 +138,7 @@ class FoxgloveOutput:
                         image_task = loop.run_in_executor(
                             None, fx.frame_png, inp, script, t_script, IMAGE_SCALE
                         )
-                except (ValueError, ArithmeticError, RuntimeError, TypeError) as exc:
+                except Exception as exc:  # an observer never takes the service down
                     self.errors += 1
                     self.last_error = repr(exc)
                     if self.errors & (self.errors - 1) == 0:
