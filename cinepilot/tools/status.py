@@ -37,7 +37,11 @@ def status_line(status: dict[str, Any], script: Any) -> str:
     inputs = status.get("inputs") or {}
     targets = inputs.get("targets") or {}
     tl = timeline_view(script, status.get("script_time_s"))
-    if tl["current"] is None:
+    t_script = status.get("script_time_s")
+    if status.get("shot") != script.name:
+        # A script sent from elsewhere: its sequences are not known here.
+        shot = f"{status.get('shot')!r} t = {n(t_script)} s"
+    elif tl["current"] is None:
         shot = f"{status.get('shot') or 'script'}: not started"
     else:
         seq = tl["sequences"][tl["current"]]["name"]
