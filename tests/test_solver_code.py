@@ -112,7 +112,7 @@ def test_build_solver_compiles_the_config_once(capsys):
     assert main(["build-solver"]) == 0
     assert main(["build-solver"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert "loaded from the cache" in out[-1]
+    assert any("loaded from the cache" in line for line in out[len(out) // 2 :])
 
 
 def test_bench_rows_name_their_variant_and_one_default_per_horizon():
@@ -180,5 +180,8 @@ def test_hard_problems_are_recorded_and_read_back(tmp_path):
     np.testing.assert_array_equal(again.warm_start.states, warm.states)
     np.testing.assert_array_equal(again.state, x)
     assert again.reference.steps[0].points[0].desired_px == ref.steps[0].points[0].desired_px
-    replay = _plan(mpc.solve(again.state, again.reference, again.now_s, again.warm_start))
-    assert replay.horizon == mpc.horizon
+    first = problems[0]
+    assert first.warm_start is None
+    mpc.forget()
+    replay = _plan(mpc.solve(first.state, first.reference, first.now_s, first.warm_start))
+    np.testing.assert_allclose(replay.states, cold.states, atol=1e-6)

@@ -51,6 +51,9 @@ _PATH_FIXED = 4  # speed, geofence, pitch, roll
 #: entries, m^2 for the squared distances): well inside the safety margins.
 _RTI_FEASIBILITY = 1e-3
 
+#: After the rescue solved what the main solver could not, it goes first this many ticks.
+_RESCUE_FIRST_TICKS = 3
+
 _log = logging.getLogger("cinepilot.solver")
 #: The fallback to interpreted functions is said once per process, not once per build.
 _said_interpreted = False
@@ -100,10 +103,13 @@ class CineMpc:
         pinned_lens: PinnedLens | None = None,
         cache_dir: Path | None = None,
         progress: Callable[[str], object] | None = None,
+        compile_rescue: bool = False,
     ) -> None:
         """Build the problem; with ``settings.compiled``, load its compiled functions from
         ``cache_dir`` (default :func:`codegen.cache_dir`), compiling them first if they are
-        not there (``progress`` hears one line before that and one after)."""
+        not there (``progress`` hears one line before that and one after).
+        ``compile_rescue`` compiles the rescue solver's functions as well (the daemon
+        does: its rescues are its tail; elsewhere the rescue runs interpreted)."""
         self.settings = settings
         self.camera = camera
         self.solver_name: SolverName = solver or settings.solver
@@ -112,6 +118,7 @@ class CineMpc:
         self._n_path = settings.max_targets + _PATH_FIXED
         self._cache_dir = cache_dir
         self._progress = progress
+        self._compile_rescue = compile_rescue
         #: The compiled library in use (None: interpreted functions) and why, in words.
         self.library: codegen.CompiledLibrary | None = None
         self.code_status = "interpreted (compiled = false)"
@@ -227,38 +234,49 @@ class CineMpc:
                 self, s.compiled and self.library is not None, self._cache_dir, self._progress
             )
         self._rescue: ca.Function | None = None
+        self.rescue_library: codegen.CompiledLibrary | None = None
         if s.rescue_solver is not None and s.rescue_solver != self.solver_name:
-            self._rescue = ca.nlpsol(
-                "cinempc_rescue",
-                s.rescue_solver,
-                nlp,
-                {
-                    "expand": True,
-                    "ipopt": {
-                        "print_level": 0,
-                        "sb": "yes",
-                        "max_iter": s.max_iterations_cold,
-                        "tol": s.tolerance,
-                        "mu_init": s.barrier_init,
-                        # The whole solve is checked against the budget afterwards; this
-                        # bounds how far past it a rescue can run.
-                        "max_wall_time": max(s.time_budget_s, 1e-3),
-                    },
-                    "print_time": False,
-                    "error_on_fail": False,
+            rescue_opts: dict[str, Any] = {
+                "expand": True,
+                "ipopt": {
+                    "print_level": 0,
+                    "sb": "yes",
+                    "max_iter": s.max_iterations_cold,
+                    "tol": s.tolerance,
+                    "mu_init": s.barrier_init,
+                    # The whole solve is checked against the budget afterwards; this
+                    # bounds how far past it a rescue can run.
+                    "max_wall_time": max(s.time_budget_s, 1e-3),
                 },
-            )
+                "print_time": False,
+                "error_on_fail": False,
+            }
+            self._rescue = ca.nlpsol("cinempc_rescue", s.rescue_solver, nlp, rescue_opts)
+            # The daemon's rescue runs on the hard problems (engagement, turns) where
+            # every millisecond shows in the tail: compiled too, where asked.
+            if s.compiled and self.library is not None and self._compile_rescue:
+                lib = self._compiled_library(self._rescue, s.rescue_solver)
+                if lib is not None:
+                    self.rescue_library = lib
+                    rescue_opts.pop("expand")
+                    self._rescue = ca.nlpsol(
+                        "cinempc_rescue", s.rescue_solver, str(lib.path), rescue_opts
+                    )
+                    self._check_loaded(self._rescue, lib)
         # The solver's last finite iterate (converged or not) and its time: the next solve
         # starts from it when the caller has no better plan (e.g. after a failure).
         self._last_iterate: Plan | None = None
+        #: Ticks left on which the rescue solver goes first (see solve()).
+        self._rescue_first = 0
         self._build_bounds_template()
 
-    def fingerprint(self) -> dict[str, object]:
+    def fingerprint(self, plugin: str | None = None) -> dict[str, object]:
         """Everything of this problem that enters the generated code: its shape and the
-        settings written into expressions (limits and weights given per call are not)."""
+        settings written into expressions (limits and weights given per call are not),
+        and the solver plugin (fatrop and Ipopt evaluate differently shaped functions)."""
         s = self.settings
         return {
-            "plugin": self.solver_name,
+            "plugin": plugin or self.solver_name,
             "nx": model.NX,
             "nu": model.NU,
             "horizon": s.horizon,
@@ -273,11 +291,19 @@ class CineMpc:
             "np": self._layout.size,
         }
 
-    def _compiled_library(self, solver: ca.Function) -> codegen.CompiledLibrary | None:
+    def _compiled_library(
+        self, solver: ca.Function, plugin: str | None = None
+    ) -> codegen.CompiledLibrary | None:
+        """The compiled library of ``solver`` (a ``plugin`` nlpsol of this NLP); None:
+        keep the interpreted functions. Only the main solver's library sets
+        :attr:`library` and :attr:`code_status`."""
         global _said_interpreted
+        plugin = plugin or self.solver_name
+        main = plugin == self.solver_name
         compiler = codegen.find_compiler()
         if compiler is None:
-            self.code_status = "interpreted: no C compiler found (set CC or install gcc)"
+            if main:
+                self.code_status = "interpreted: no C compiler found (set CC or install gcc)"
             if not _said_interpreted:
                 _said_interpreted = True
                 _log.warning(
@@ -288,19 +314,20 @@ class CineMpc:
         progress = self._progress
         try:
             library = codegen.ensure_library(
-                f"cinempc_{self.solver_name}_n{self.settings.horizon}",
-                self.fingerprint(),
+                f"cinempc_{plugin}_n{self.settings.horizon}",
+                self.fingerprint(plugin),
                 lambda path: codegen.write_solver_source(solver, path),
                 compiler,
                 self._cache_dir,
                 progress,
             )
         except codegen.CodegenError as exc:
-            self.code_status = f"interpreted: compiling failed: {exc}"
-            _log.warning("%s", self.code_status)
+            _log.warning("%s: interpreted: compiling failed: %s", plugin, exc)
+            if main:
+                self.code_status = f"interpreted: compiling failed: {exc}"
             return None
-        if library is None:
-            return None
+        if library is None or not main:
+            return library
         self.library = library
         if library.built:
             self.code_status = f"compiled in {library.build_time_s:.1f} s: {library.path}"
@@ -474,6 +501,12 @@ class CineMpc:
     def horizon(self) -> int:
         return self.settings.horizon
 
+    def forget(self) -> None:
+        """Forget the last iterate and which solver went first: the next solve starts
+        only from what it is given."""
+        self._last_iterate = None
+        self._rescue_first = 0
+
     def initial_guess(self, x0: FloatArray, warm_start: Plan | None, now_s: float) -> FloatArray:
         """Stage-ordered guess: the previous plan shifted to ``now_s``, else a rollout of
         zero input from the current state (never zeros: the aperture would be 0)."""
@@ -643,6 +676,29 @@ class CineMpc:
                         solve_time_s=time.perf_counter() - t0,
                         status="rti",
                     )
+        rescue_tried = False
+        sticky = self._rescue_first > 0 and self._rescue is not None and guess is not None
+        if stats is None and sticky and self._rescue is not None:
+            # The main solver gave up a tick ago and the rescue did not: hard problems
+            # come in runs (an engagement, a turn), so the rescue goes first for a few
+            # ticks instead of after a main solve that is likely to fail again.
+            self._rescue_first -= 1
+            rescue_tried = True
+            try:
+                sol = self._rescue(**args)
+                st = self._rescue.stats()
+                if bool(st.get("success", False)):
+                    stats = SolveStats(
+                        solver=f"{self.settings.rescue_solver}",
+                        success=True,
+                        iterations=int(st.get("iter_count", -1)),
+                        solve_time_s=time.perf_counter() - t0,
+                        status=f"rescue first: {st.get('return_status', '')}",
+                    )
+                else:
+                    self._rescue_first = 0
+            except RuntimeError:
+                self._rescue_first = 0
         if stats is None:
             try:
                 sol = solver(**args)
@@ -658,7 +714,7 @@ class CineMpc:
             )
         elapsed = stats.solve_time_s
         left = budget - elapsed
-        if not stats.success and self._rescue is not None and left > 0.0:
+        if not stats.success and self._rescue is not None and left > 0.0 and not rescue_tried:
             try:
                 sol = self._rescue(**args)
             except RuntimeError as exc:
@@ -672,6 +728,8 @@ class CineMpc:
                 solve_time_s=elapsed,
                 status=str(st.get("return_status", "")),
             )
+            if stats.success and guess is not None:
+                self._rescue_first = _RESCUE_FIRST_TICKS
         w = np.asarray(sol["x"], dtype=float).reshape(-1)
         if not np.all(np.isfinite(w)):
             self._last_iterate = None

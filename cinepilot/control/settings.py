@@ -90,7 +90,11 @@ class MpcSettings:
     #: None disables the rescue (the bench measures each solver alone).
     rescue_solver: SolverName | None = "ipopt"
     time_budget_s: float = 0.2
-    max_iterations: int = 150
+    #: Iteration limit of a warm-started solve. fatrop converges in ~20 iterations on
+    #: most ticks; where it has not by 60 (engagement, a target turning: recorded in
+    #: control/data/hard_problems.json) it rarely does by 150, and the Ipopt rescue
+    #: converges in ~25 from the same start: handing over early cuts the tail.
+    max_iterations: int = 60
     #: Iteration limit of a solve with no previous solution to start from (engagement):
     #: from a naive guess a long horizon needs a few hundred iterations once.
     max_iterations_cold: int = 600

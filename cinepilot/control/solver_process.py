@@ -81,6 +81,7 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
             pinned_lens=spec.pinned_lens,
             cache_dir=spec.cache_dir,
             progress=lambda line: conn.send(("progress", line)),
+            compile_rescue=True,
         )
     except Exception as exc:  # anything the build raises is reported, not lost
         conn.send(("error", f"{type(exc).__name__}: {exc}"))

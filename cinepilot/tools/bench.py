@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from cinepilot.control.plan import Plan
     from cinepilot.control.references import HorizonReference
     from cinepilot.control.settings import MpcSettings
 
@@ -59,6 +60,23 @@ class Problem:
     now_s: float
     state: np.ndarray
     reference: HorizonReference
+    #: A recorded problem (control/data/hard_problems.json) is solved on its own, from
+    #: the previous plan the daemon had (None: an engagement); a seeded one continues
+    #: the closed loop from the solver's own previous solution.
+    recorded: bool = False
+    warm_start: Plan | None = None
+    label: str = ""
+
+
+def hard_problems(horizon: int) -> list[Problem]:
+    """The shipped problems recorded in `cinepilot sim` where solves were slow or
+    failed (engagement, sequence transitions, targets turning), at this horizon."""
+    from cinepilot.control.problems import shipped_hard_problems
+
+    return [
+        Problem(p.now_s, p.state, p.reference, True, p.warm_start, p.label)
+        for p in shipped_hard_problems(horizon)
+    ]
 
 
 def _walker(
@@ -216,13 +234,18 @@ def record_problems(horizon: int, n_solves: int, seed: int) -> list[Problem]:
 
 
 def variant_settings(solver: str, variant: str, horizon: int) -> MpcSettings:
-    """The settings of one bench run: the daemon's defaults but for what the run varies
-    (no rescue solver and a long budget: the bench measures each solver alone)."""
+    """The settings of one bench run: the daemon's defaults (its rescue solver included)
+    but for what the run varies, with a long budget (the bench measures the time a solve
+    takes, not whether it fits). Ipopt runs alone, as the paper's authors ran it."""
     from cinepilot.control.settings import MpcSettings
 
+    d = MpcSettings()
     return replace(
-        MpcSettings(horizon=horizon, time_budget_s=5.0, rescue_solver=None),
+        d,
+        horizon=horizon,
+        time_budget_s=5.0,
         solver=solver,  # type: ignore[arg-type]
+        rescue_solver=d.rescue_solver if solver != d.rescue_solver else None,
         compiled=variant != "interpreted",
         mode="rti" if variant == "rti" else "full",
     )
@@ -248,24 +271,36 @@ def run_solver(
     from cinepilot.core.camera import CameraModel
 
     settings = variant_settings(solver, variant, horizon)
-    mpc = CineMpc(settings, CameraModel())
-    times, iters = [], []
-    ok = 0
+    # As in the daemon: compiled variants compile the rescue too.
+    compiled = variant != "interpreted"
+    mpc = CineMpc(settings, CameraModel(), compile_rescue=compiled)
+    times, iters, hard_times = [], [], []
+    ok = rescued = 0
+    seeded = [pr for pr in problems if not pr.recorded]
     plan = None
     for i, pr in enumerate(problems):
-        if i == len(problems) // 2:
-            mpc = CineMpc(settings, CameraModel())
-            plan = None
-        result = mpc.solve(pr.state, pr.reference, pr.now_s, plan)
+        if pr.recorded:
+            mpc.forget()
+            result = mpc.solve(pr.state, pr.reference, pr.now_s, pr.warm_start)
+        else:
+            if i == len(seeded) // 2:
+                mpc.forget()
+                plan = None
+            result = mpc.solve(pr.state, pr.reference, pr.now_s, plan)
         stats = result.stats
         if stats is not None:
             times.append(stats.solve_time_s * 1e3)
             iters.append(stats.iterations)
+            rescued += solver != "ipopt" and "ipopt" in stats.solver
+            if pr.recorded:
+                hard_times.append(stats.solve_time_s * 1e3)
         if isinstance(result, SolveFailure):
-            plan = result.fallback
+            if not pr.recorded:
+                plan = result.fallback
         else:
             ok += 1
-            plan = result
+            if not pr.recorded:
+                plan = result
     t = np.array(times) if times else np.array([math.nan])
     row: dict[str, object] = {
         "solver": solver,
@@ -277,6 +312,9 @@ def run_solver(
         "max_ms": round(float(np.max(t)), 3),
         "success_rate": round(ok / max(len(problems), 1), 4),
         "mean_iterations": round(float(np.mean(iters)) if iters else math.nan, 2),
+        "hard_problems": len(hard_times),
+        "hard_p99_ms": round(float(np.percentile(hard_times, 99)), 3) if hard_times else None,
+        "rescue_rate": round(rescued / max(len(problems), 1), 4),
     }
     if is_default(solver, variant):
         row["default"] = True
@@ -292,9 +330,12 @@ def benchmark(
     for n in horizons:
         t0 = time.perf_counter()
         problems = record_problems(n, n_solves, seed)
+        hard = hard_problems(n)
+        problems += hard
         if progress:
             print(
-                f"recorded {len(problems)} problems at N={n} in {time.perf_counter() - t0:.1f} s",
+                f"{len(problems) - len(hard)} seeded problems at N={n} in "
+                f"{time.perf_counter() - t0:.1f} s, {len(hard)} recorded hard ones",
                 file=sys.stderr,
             )
         by_variant = {}

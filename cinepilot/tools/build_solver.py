@@ -61,9 +61,13 @@ def run(args: argparse.Namespace) -> int:
         s = replace(settings, horizon=n, compiled=True)
         t0 = time.perf_counter()
         try:
-            mpc = CineMpc(s, config.camera_model(), cache_dir=directory, progress=print)
+            mpc = CineMpc(
+                s, config.camera_model(), cache_dir=directory, progress=print, compile_rescue=True
+            )
         except codegen.CodegenError as exc:
             print(f"cinepilot build-solver: N={n}: {exc}")
             return 1
         print(f"N={n}: {mpc.code_status} ({time.perf_counter() - t0:.1f} s in all)")
+        if mpc.rescue_library is not None:
+            print(f"N={n}: rescue solver compiled: {mpc.rescue_library.path}")
     return 0
