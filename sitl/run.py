@@ -3,6 +3,11 @@
 ``vehicle``: the mock autopilot on MAVLink/UDP (loopback). ``world``: the scene (tracks)
 and the lens on Zenoh, connected to the daemon's loopback endpoint. Both stop on SIGTERM.
 The world's clock is UNIX time minus ``--epoch-s``, the same clock the daemon runs on.
+
+With ``--wait-for-action`` the people stand on their marks until a line ``action T`` on
+standard input (T on that clock: when the daemon's shot script started), so that the
+scene and the script line up however long the vehicle took to get ready; ``--inject``
+faults are then timed from T. ``cinepilot sim`` sends that line to both processes.
 """
 
 from __future__ import annotations
@@ -10,10 +15,37 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+
+
+async def _action_lines(on_action: Callable[[float], None]) -> None:
+    """Read ``action T`` lines from standard input and hand T over (until EOF)."""
+    loop = asyncio.get_running_loop()
+    reader = asyncio.StreamReader()
+    await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(reader), sys.stdin)
+    while line := await reader.readline():
+        word, _, value = line.decode(errors="replace").strip().partition(" ")
+        if word == "action":
+            try:
+                t = float(value)
+            except ValueError:
+                continue
+            if math.isfinite(t):
+                on_action(t)
+
+
+def _schedule_faults(
+    specs: Sequence[str], origin_s: float, clock: Callable[[], float], fire: Callable[[str], None]
+) -> None:
+    """Call ``fire(kind)`` at ``origin_s + T`` on ``clock`` for every ``kind@T``."""
+    loop = asyncio.get_running_loop()
+    for spec in specs:
+        kind, _, at = spec.partition("@")
+        loop.call_later(max(0.0, origin_s + float(at) - clock()), fire, kind)
 
 
 def _stop_event(loop: asyncio.AbstractEventLoop) -> asyncio.Event:
@@ -32,11 +64,22 @@ async def _vehicle(args: argparse.Namespace) -> int:
     with MockVehicle(VehicleConfig(flavour=flavour, gcs_port=args.gcs_port)) as vehicle:
         print(f"sitl vehicle: {flavour.value} on 127.0.0.1:{vehicle.port} -> {args.gcs_port}",
               flush=True)  # fmt: skip
-        for spec in args.inject:
-            asyncio.get_running_loop().call_later(
-                float(spec.split("@")[1]), _vehicle_fault, vehicle, spec.split("@")[0]
-            )
+
+        def clock() -> float:
+            return time.time() - args.epoch_s
+
+        def fire(kind: str) -> None:
+            _vehicle_fault(vehicle, kind)
+
+        tasks: list[asyncio.Task[None]] = []
+        if args.wait_for_action:
+            tasks.append(asyncio.create_task(_action_lines(
+                lambda t: _schedule_faults(args.inject, t, clock, fire))))  # fmt: skip
+        else:
+            _schedule_faults(args.inject, clock(), clock, fire)
         await stop.wait()
+        for task in tasks:
+            task.cancel()
         state = vehicle.state
         print(f"sitl vehicle: setpoints {state.counters.setpoints}, gimbal "
               f"{state.counters.gimbal_commands}, camera {state.counters.camera_commands}",
@@ -78,11 +121,27 @@ async def _world(args: argparse.Namespace) -> int:
 
         lens = LensSim(initial=LensState(clock(), 35.0, 5.0, 4.0))
         lens_node = LensNode(session, lens, prefix=args.prefix, clock=clock)
-        for spec in args.inject:
-            kind, at = spec.split("@")
-            loop.call_later(float(at), _world_fault, scene_node, lens, kind, clock)
+
+        def fire(kind: str) -> None:
+            _world_fault(scene_node, lens, kind, clock)
+
+        def action(t: float) -> None:
+            scene.set_action(t)
+            print(f"sitl world: action at {t:.3f} s", flush=True)
+            _schedule_faults(args.inject, t, clock, fire)
+
+        tasks: list[asyncio.Task[None]] = []
+        if args.wait_for_action:
+            scene.set_action(math.inf)
+            tasks.append(asyncio.create_task(_action_lines(action)))
+        else:
+            _schedule_faults(args.inject, 0.0, clock, fire)
         print(f"sitl world: scene {args.scenario!r} and lens on {args.prefix}", flush=True)
-        await asyncio.gather(scene_node.run(stop), lens_node.run(stop))
+        try:
+            await asyncio.gather(scene_node.run(stop), lens_node.run(stop))
+        finally:
+            for task in tasks:
+                task.cancel()
     finally:
         session.close()
     return 0
@@ -111,6 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     v.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot")
     v.add_argument("--gcs-port", type=int, required=True)
     v.add_argument("--inject", action="append", default=[], help="FAULT@SECONDS")
+    v.add_argument("--epoch-s", type=float, default=None, help="clock offset (UNIX time)")
+    v.add_argument("--wait-for-action", action="store_true",
+                   help="time faults from an 'action T' line on stdin")  # fmt: skip
     w = sub.add_parser("world")
     w.add_argument("--zenoh-port", type=int, required=True)
     w.add_argument("--prefix", default="cinepilot/sim")
@@ -118,7 +180,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     w.add_argument("--seed", type=int, default=0)
     w.add_argument("--epoch-s", type=float, required=True)
     w.add_argument("--inject", action="append", default=[], help="FAULT@SECONDS")
+    w.add_argument("--wait-for-action", action="store_true",
+                   help="people on their marks until an 'action T' line on stdin")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.what == "vehicle" and args.epoch_s is None:
+        args.epoch_s = time.time()
     if args.what == "vehicle":
         return asyncio.run(_vehicle(args))
     return asyncio.run(_world(args))

@@ -405,6 +405,15 @@ class Scene:
             self._body[target_id] = _offsets(points)
         self._stale: list[tuple[str, float, float]] = []
         self._objects: tuple[SceneObject, ...] | None = None
+        #: When the people start walking, on the clock ``truth`` and ``observe`` take
+        #: ("action"); before it they stand still at their starting marks.
+        self.action_s = 0.0
+
+    def set_action(self, t_s: float) -> None:
+        """Start the scene at clock time ``t_s`` (``math.inf``: hold everyone on their marks)."""
+        if math.isnan(t_s):
+            raise SceneError("action time must not be NaN")
+        self.action_s = t_s
 
     @property
     def target_ids(self) -> tuple[str, ...]:
@@ -418,12 +427,15 @@ class Scene:
     # ---------------------------------------------------------------------------- truth
 
     def truth(self, t_s: float) -> dict[str, PersonTruth]:
-        """Every person's true state at scene time ``t_s`` [s]."""
+        """Every person's true state at clock time ``t_s`` [s] (scene time + ``action_s``)."""
         if not math.isfinite(t_s):
             raise SceneError(f"t_s must be finite, got {t_s}")
         out: dict[str, PersonTruth] = {}
+        scene_t = t_s - self.action_s
         for target_id, path in self._paths.items():
-            ne, v_ne, heading = path.at(t_s)
+            ne, v_ne, heading = path.at(max(scene_t, 0.0))
+            if scene_t < 0.0:
+                v_ne = np.zeros(2)  # waiting for "action" on the first mark
             position = _frozen(np.array([ne[0], ne[1], 0.0]))
             c, s = math.cos(heading), math.sin(heading)
             rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

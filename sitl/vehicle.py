@@ -15,6 +15,7 @@ import math
 import random
 import select
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -148,6 +149,17 @@ class VehicleConfig:
     offboard_loss_timeout_s: float = 0.5  # PX4 COM_OF_LOSS_T
     offboard_proof_of_life_s: float = 1.0  # PX4 wants the stream for > 1 s first
     px4_default_takeoff_alt_m: float = 2.5  # PX4 MIS_TAKEOFF_ALT
+    #: ArduPilot: the EKF uses GPS this long after boot; before, no LOCAL_POSITION_NED,
+    #: EKF_STATUS_REPORT in constant-position mode and GUIDED arming refused ("Need
+    #: Position Estimate"). The firmware takes ~41 s; the mock's default is short so that
+    #: fast tests stay fast, but never zero, so the wait is always exercised.
+    position_estimate_after_s: float = 3.0
+    #: PX4: arming is TEMPORARILY_REJECTED and SYS_STATUS's pre-arm health bit clear until
+    #: its health checks pass (~3.5 s after boot on the firmware).
+    prearm_after_s: float = 2.0
+    #: Both autopilots disarm an armed vehicle still on the ground after this long
+    #: (ArduPilot DISARM_DELAY, PX4 COM_DISARM_PRFLT: 10 s).
+    disarm_delay_s: float = 10.0
     land_speed_m_s: float = 0.7
     copter: CopterLimits = field(default_factory=CopterLimits)
     gimbal: GimbalLimits = field(default_factory=GimbalLimits)
@@ -156,6 +168,10 @@ class VehicleConfig:
     #: incoming messages that are not signed with it (unless unsigned ones are allowed).
     signing_key: bytes | None = None
     signing_allow_unsigned: bool = False
+
+
+#: For unit tests of other behaviour: a mock that is ready to arm from its first moment.
+INSTANT_READINESS: dict[str, float] = {"position_estimate_after_s": 0.0, "prearm_after_s": 0.0}
 
 
 @dataclass(frozen=True)
@@ -335,7 +351,8 @@ class MockVehicle:
         self._last_setpoint_s: float | None = None
         self._setpoint_stream_start_s: float | None = None
         self._takeoff_down_m: float | None = None
-        self._position_valid = True
+        self._position_flag = True
+        self._armed_on_ground_s: float | None = None
         self._drop_heartbeats = False
 
         self._gimbal = GimbalState()
@@ -377,6 +394,16 @@ class MockVehicle:
             mav.MAVLINK_MSG_ID_CAMERA_INFORMATION: (CAMERA_COMPID, self._msg_camera_info),
             mav.MAVLINK_MSG_ID_CAMERA_SETTINGS: (CAMERA_COMPID, self._msg_camera_settings),
         }
+        if config.flavour is Flavour.ARDUPILOT:
+            self._builders[mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT] = (
+                AUTOPILOT_COMPID,
+                self._msg_ekf_status,
+            )
+            # ArduPilot's servo mount reports from the autopilot itself (device id 1).
+            self._builders[mav.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS] = (
+                AUTOPILOT_COMPID,
+                self._msg_gimbal_device_status,
+            )
         if config.flavour is Flavour.PX4:
             # PX4 streams by default; ArduPilot sends nothing but HEARTBEAT until asked.
             defaults_hz = {
@@ -483,7 +510,24 @@ class MockVehicle:
     def set_position_estimate_valid(self, valid: bool) -> None:
         """Make the EKF report (in)valid position; arming and position modes then refuse."""
         with self._lock:
-            self._position_valid = valid
+            self._position_flag = valid
+
+    @property
+    def _position_valid(self) -> bool:
+        """The EKF has an absolute position (ArduPilot: only some seconds after boot)."""
+        booted = self._sim_s - self._boot_s
+        if self.config.flavour is Flavour.ARDUPILOT:
+            return self._position_flag and booted >= self.config.position_estimate_after_s
+        return self._position_flag
+
+    @property
+    def _prearm_ok(self) -> bool:
+        """PX4's health checks pass (and it has a position): arming is allowed."""
+        booted = self._sim_s - self._boot_s
+        return self._position_valid and booted >= self.config.prearm_after_s
+
+    def _status_text(self, severity: int, text: str) -> None:
+        self._enc[AUTOPILOT_COMPID].statustext_send(severity, text.encode()[:50])
 
     # ------------------------------------------------------------------- worker
     def _run(self) -> None:
@@ -594,6 +638,16 @@ class MockVehicle:
                     physics.stopping_point(self._copter, cfg.copter), self._copter.yaw_rad
                 )
 
+        if self._armed and self._landed and self._takeoff_down_m is None:
+            # Armed on the ground with no takeoff: both autopilots disarm after a delay.
+            if self._armed_on_ground_s is None:
+                self._armed_on_ground_s = now
+            elif now - self._armed_on_ground_s >= cfg.disarm_delay_s:
+                self._armed = False
+                self._armed_on_ground_s = None
+                self._status_text(mav.MAV_SEVERITY_INFO, "Disarming motors")
+        else:
+            self._armed_on_ground_s = None
         self._copter = physics.step_copter(
             self._copter, self._control_target(), cfg.copter, self._dt_s, self._armed
         )
@@ -716,6 +770,8 @@ class MockVehicle:
         elif kind in ("GIMBAL_MANAGER_SET_ATTITUDE", "GIMBAL_MANAGER_SET_PITCHYAW"):
             self._record(msg)
             self._on_gimbal_message(msg)
+        elif kind == "PARAM_REQUEST_READ":
+            self._on_param_request(msg)
         elif kind == "SET_MODE":
             self._record(msg)
             custom = int(msg.custom_mode)
@@ -731,6 +787,28 @@ class MockVehicle:
                     msg.get_srcSystem(),
                     msg.get_srcComponent(),
                 )
+
+    def _on_param_request(self, msg: Any) -> None:
+        """The mount parameters cinepilot reads, with each autopilot's encoding."""
+        if msg.target_component not in (0, AUTOPILOT_COMPID):
+            return
+        name = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode()
+        name = name.split("\0", 1)[0]
+        if self.config.flavour is Flavour.ARDUPILOT:
+            values = {"MNT1_TYPE": 1}
+            ptype = mav.MAV_PARAM_TYPE_INT8
+        else:
+            values = {"MNT_MODE_OUT": 0, "MNT_DO_STAB": 0, "MNT_MODE_IN": 4}
+            ptype = mav.MAV_PARAM_TYPE_INT32
+        if name not in values:
+            return  # both autopilots stay silent about a parameter they do not have
+        value = float(values[name])
+        if self.config.flavour is Flavour.PX4:
+            # PX4 puts an integer's bytes in the float field.
+            value = struct.unpack("<f", struct.pack("<i", values[name]))[0]
+        self._enc[AUTOPILOT_COMPID].param_value_send(
+            name.encode(), value, ptype, len(values), list(values).index(name)
+        )
 
     def _on_setpoint(self, msg: Any) -> None:
         if msg.target_component not in (0, AUTOPILOT_COMPID):
@@ -822,8 +900,18 @@ class MockVehicle:
         if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] == 1.0:
                 forced = p[1] == FORCE_ARM_MAGIC
-                if not self._position_valid and not forced:
-                    return int(mav.MAV_RESULT_FAILED if ap else mav.MAV_RESULT_TEMPORARILY_REJECTED)
+                needs_position = ap and self._mode in _AP_POSITION_MODES
+                if needs_position and not self._position_valid and not forced:
+                    # ArduPilot arms in STABILIZE without a position, not in GUIDED.
+                    self._status_text(mav.MAV_SEVERITY_CRITICAL, "Arm: Need Position Estimate")
+                    return int(mav.MAV_RESULT_FAILED)
+                if not ap and not self._prearm_ok and not forced:
+                    self._status_text(
+                        mav.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures"
+                    )
+                    return int(mav.MAV_RESULT_TEMPORARILY_REJECTED)
+                if not self._armed:
+                    self._armed_on_ground_s = self._sim_s if self._landed else None
                 self._armed = True
                 return int(mav.MAV_RESULT_ACCEPTED)
             if p[0] == 0.0:
@@ -943,6 +1031,10 @@ class MockVehicle:
             self._bump(gimbal_commands_ignored=1)
             return
         if msg.get_type() == "GIMBAL_MANAGER_SET_PITCHYAW":
+            if self.config.flavour is Flavour.PX4:
+                # PX4 1.16 ignores this message (it applies the command and SET_ATTITUDE).
+                self._bump(gimbal_commands_ignored=1)
+                return
             ok = self._set_gimbal(msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, msg.flags)
         else:
             q = list(msg.q)
@@ -1050,6 +1142,12 @@ class MockVehicle:
         owner = self._builders.get(msgid)
         if owner is None:
             return
+        if (
+            msgid == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+            and self.config.flavour is Flavour.ARDUPILOT
+            and not self._position_valid
+        ):
+            return  # ArduPilot sends no local position before its EKF uses GPS
         component, build = owner
         self._enc[component].send(build())
 
@@ -1068,8 +1166,23 @@ class MockVehicle:
             | mav.MAV_SYS_STATUS_SENSOR_GPS
         )
         health = sensors if self._position_valid else sensors & ~mav.MAV_SYS_STATUS_SENSOR_GPS
+        present, enabled = sensors, sensors
+        prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
+        if self.config.flavour is Flavour.ARDUPILOT:
+            present |= prearm  # present, not enabled: ARMING_CHECK 0 (the SITL's companion.parm)
+        elif self._prearm_ok:
+            health |= prearm  # PX4 sets only the health bit, once its checks pass
         return self._enc[AUTOPILOT_COMPID].sys_status_encode(
-            sensors, sensors, health, 100, 16000, 500, 90, 0, 0, 0, 0, 0, 0
+            present, enabled, health, 100, 16000, 500, 90, 0, 0, 0, 0, 0, 0
+        )
+
+    def _msg_ekf_status(self) -> Any:
+        # ArduPilot's flags: 0xa7 (attitude, velocities, vertical position, constant
+        # position mode) until the EKF uses GPS, then 0x33f (absolute position), as the
+        # firmware reports them.
+        flags = 0x33F if self._position_valid else 0xA7
+        return self._enc[AUTOPILOT_COMPID].ekf_status_report_encode(
+            flags, 0.01, 0.01, 0.01, 0.0, 0.0, 0.0
         )
 
     def _msg_attitude(self) -> Any:
@@ -1154,10 +1267,12 @@ class MockVehicle:
             | mav.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_FOLLOW
             | mav.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK
         )
+        # ArduPilot's mount is device 1 of the autopilot; PX4 names the gimbal component.
+        device = 1 if self.config.flavour is Flavour.ARDUPILOT else GIMBAL_COMPID
         return self._enc[AUTOPILOT_COMPID].gimbal_manager_information_encode(
             self._time_boot_ms(),
             caps,
-            GIMBAL_COMPID,
+            device,
             0.0,
             0.0,
             g.pitch_min_rad,
@@ -1179,7 +1294,27 @@ class MockVehicle:
 
     def _msg_gimbal_device_status(self) -> Any:
         g = self._gimbal
-        earth_yaw = physics.wrap_pi(self._copter.yaw_rad + g.yaw_rad)
+        c = self._copter
+        if self.config.flavour is Flavour.ARDUPILOT:
+            # ArduPilot's servo mount (MNT1_TYPE 1): from the autopilot, device id 1, flags
+            # ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME (44), and a quaternion of the
+            # servo angles it demands in the body frame: the earth-frame target minus the
+            # vehicle's lean, rotated into the mount's yaw (AP_Mount_Servo).
+            roll, pitch = physics.attitude_from_accel(c.accel_ned_m_s2, c.yaw_rad)
+            cy, sy = math.cos(-g.yaw_rad), math.sin(-g.yaw_rad)
+            lean_roll = roll * cy - pitch * sy
+            lean_pitch = roll * sy + pitch * cy
+            q = physics.quaternion_from_euler(-lean_roll, g.pitch_rad - lean_pitch, g.yaw_rad)
+            flags = (
+                mav.GIMBAL_DEVICE_FLAGS_ROLL_LOCK
+                | mav.GIMBAL_DEVICE_FLAGS_PITCH_LOCK
+                | mav.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+            )
+            return self._enc[AUTOPILOT_COMPID].gimbal_device_attitude_status_encode(
+                0, 0, self._time_boot_ms(), flags, q, math.nan, math.nan, math.nan, 0,
+                math.nan, math.nan, 1,
+            )  # fmt: skip
+        earth_yaw = physics.wrap_pi(c.yaw_rad + g.yaw_rad)
         q = physics.quaternion_from_euler(0.0, g.pitch_rad, earth_yaw)
         return self._enc[GIMBAL_COMPID].gimbal_device_attitude_status_encode(
             0,

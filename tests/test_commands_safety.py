@@ -122,3 +122,31 @@ def test_follower_blends_re_plans_without_steps():
 def test_follower_needs_a_plan():
     with pytest.raises(LookupError):
         PlanFollower().vehicle_setpoint(0.0)
+
+
+def test_braking_envelope_lets_the_vehicle_stop_before_the_fence_and_the_floor():
+    limits = SafetyLimits(geofence_radius_m=12.0, max_acceleration_m_s2=3.0)
+    decel = 1.5  # half the acceleration limit
+    home = np.zeros(3)
+
+    def clamp(p, v):  # type: ignore[no-untyped-def]
+        sp = VehicleSetpoint(0.0, np.array(p, float), np.array(v, float), np.zeros(3), 0.0)
+        out, why = clamp_vehicle_setpoint(sp, limits, home)
+        assert out is not None
+        return out.velocity_ned_m_s, why
+
+    # 1 m from the fence, heading out at 4 m/s: only what can be shed in 1 m remains.
+    v, why = clamp([0.0, 11.0, -5.0], [0.0, 4.0, 0.0])
+    assert v[1] == pytest.approx(math.sqrt(2 * decel * 1.0)) and "geofence_braking" in why
+    # Inward and tangential motion are untouched.
+    v, why = clamp([0.0, 11.0, -5.0], [3.0, -4.0, 0.0])
+    assert np.allclose(v, [3.0, -4.0, 0.0]) and not why
+    # Far from every limit nothing changes.
+    v, why = clamp([0.0, 2.0, -5.0], [0.0, 4.0, 0.0])
+    assert np.allclose(v, [0.0, 4.0, 0.0]) and not why
+    # Sinking towards the floor (1 m above home) from 1.5 m: at most sqrt(2 a 0.5).
+    v, why = clamp([0.0, 0.0, -1.5], [0.0, 0.0, 3.0])
+    assert v[2] == pytest.approx(math.sqrt(2 * decel * 0.5)) and "altitude_braking" in why
+    # At the fence itself nothing may point outward.
+    v, _ = clamp([0.0, 12.0, -5.0], [0.0, 2.0, 0.0])
+    assert v[1] == pytest.approx(0.0, abs=1e-12)

@@ -18,6 +18,7 @@ import pytest
 
 from cinepilot.daemon.engagement import Engagement
 from cinepilot.recorder.mcap_log import read_flight
+from cinepilot.tools.chaos import gimbal_message_problem
 from sitl.system import flying_system
 
 pytestmark = pytest.mark.timeout(180)
@@ -31,11 +32,12 @@ def finite_commands(vehicle) -> bool:  # type: ignore[no-untyped-def]
     for cmd in vehicle.state.commands:
         if cmd.all_finite:
             continue
-        # The gimbal protocol's "unset" angle is NaN (ArduPilot takes rates only then).
-        if cmd.name.startswith("GIMBAL_MANAGER_SET_PITCHYAW"):
-            values = dict(cmd.values)
-            if all(math.isfinite(values[k]) for k in ("pitch_rate", "yaw_rate")):
-                continue
+        # The gimbal protocol's "unset" is NaN: angles are sent, the rates left unset.
+        name = cmd.name
+        if name.startswith("GIMBAL_MANAGER_SET_") and (
+            gimbal_message_problem(name, dict(cmd.values), math.inf) is None
+        ):
+            continue
         return False
     return True
 

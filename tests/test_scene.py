@@ -21,7 +21,7 @@ from sitl.scene import (
 
 PARK = Scene("park", seed=0)
 DT_S = 0.05
-TIMES = np.arange(-2.0, PARK.duration_s + 3.0, DT_S)
+TIMES = np.arange(0.0, PARK.duration_s + 3.0, DT_S)
 
 
 def positions(scene: Scene, target_id: str, times: np.ndarray) -> np.ndarray:
@@ -224,3 +224,23 @@ def test_static_objects_are_deterministic_varied_and_clear_of_paths() -> None:
         half = np.array(obj.size_m[:2]) / 2.0
         outside = np.maximum(np.abs(path - np.array(obj.position_ned_m[:2])) - half, 0.0)
         assert np.min(np.linalg.norm(outside, axis=1)) > 1.5
+
+
+def test_people_wait_on_their_marks_until_action() -> None:
+    scene = Scene("park")
+    start = scene.truth(0.0)
+    scene.set_action(math.inf)  # cinepilot sim: until the daemon's script starts
+    for t in (0.0, 30.0, 300.0):
+        for target_id, truth in scene.truth(t).items():
+            assert np.allclose(truth.position_ned_m, start[target_id].position_ned_m)
+            assert np.allclose(truth.velocity_ned_m_s, 0.0)
+    scene.set_action(50.0)  # action: the scene runs from there, on the same clock
+    later = scene.truth(57.5)
+    assert all(
+        np.allclose(later[i].position_ned_m, PARK.truth(7.5)[i].position_ned_m)
+        for i in scene.target_ids
+    )
+    tracks = scene.observe(57.5)
+    assert tracks and all(t.stamp_s == 57.5 for t in tracks)
+    with pytest.raises(SceneError):
+        scene.set_action(math.nan)

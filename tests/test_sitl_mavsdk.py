@@ -14,6 +14,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.logging import log_subscribe
 
 from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig
+from sitl.vehicle import INSTANT_READINESS as INSTANT
 
 
 def free_port() -> int:
@@ -64,7 +65,7 @@ def test_mavsdk_connects_arms_and_flies_offboard() -> None:
     log_subscribe(lambda *args: True)  # keep MAVSDK's coloured logs out of the test output
     port = free_port()
     vehicle = MockVehicle(
-        VehicleConfig(flavour=Flavour.PX4, gcs_port=port), MonotonicClock(scale=2.0)
+        VehicleConfig(flavour=Flavour.PX4, gcs_port=port, **INSTANT), MonotonicClock(scale=2.0)
     )
     with vehicle:
         asyncio.run(asyncio.wait_for(fly(vehicle, port), timeout=45))

@@ -30,6 +30,7 @@ from sitl import (
     physics,
     px4_custom_mode,
 )
+from sitl.vehicle import INSTANT_READINESS as INSTANT
 
 GCS_SYS = 255
 GCS_COMP = mav.MAV_COMP_ID_MISSIONPLANNER
@@ -123,7 +124,9 @@ def link(flavour: Flavour, speed_up: float = SPEED_UP) -> Iterator[Ground]:
     conn = mavutil.mavlink_connection(
         f"udpin:127.0.0.1:{port}", source_system=GCS_SYS, source_component=GCS_COMP
     )
-    vehicle = MockVehicle(VehicleConfig(flavour=flavour, gcs_port=port), MonotonicClock(speed_up))
+    vehicle = MockVehicle(
+        VehicleConfig(flavour=flavour, gcs_port=port, **INSTANT), MonotonicClock(speed_up)
+    )
     try:
         with vehicle:
             ground = Ground(vehicle, conn)
@@ -273,6 +276,14 @@ def test_mode_changes_px4() -> None:
 def test_arming_refused_without_position_estimate(flavour: Flavour, refusal: int) -> None:
     with link(flavour) as g:
         g.vehicle.set_position_estimate_valid(False)
+        if flavour is Flavour.ARDUPILOT:
+            # ArduPilot arms in STABILIZE without a position (arming checks off), not in a
+            # mode that needs one, and does not even enter GUIDED without it.
+            assert g.set_mode("GUIDED") == mav.MAV_RESULT_FAILED
+            assert g.set_mode("LOITER") == mav.MAV_RESULT_FAILED
+            g.vehicle.set_position_estimate_valid(True)
+            assert g.set_mode("GUIDED") == mav.MAV_RESULT_ACCEPTED
+            g.vehicle.set_position_estimate_valid(False)
         assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == refusal
         assert not g.vehicle.state.armed
         g.vehicle.set_position_estimate_valid(True)
@@ -424,13 +435,14 @@ def test_gimbal_manager_control_rates_and_limits() -> None:
             == 0
         )
         info = g.wait("GIMBAL_MANAGER_INFORMATION")
-        assert info.get_srcComponent() == 1 and info.gimbal_device_id == 154
+        # ArduPilot's servo mount is device 1 of the autopilot, which reports it itself.
+        assert info.get_srcComponent() == 1 and info.gimbal_device_id == 1
         assert (
             g.command(
                 mav.MAV_CMD_SET_MESSAGE_INTERVAL,
                 mav.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
                 20000,
-                component=154,
+                component=1,
             )
             == 0
         )
@@ -458,7 +470,7 @@ def test_gimbal_manager_control_rates_and_limits() -> None:
         samples = []
 
         def collect(m: Any) -> bool:
-            if m.get_srcComponent() == 154:
+            if m.get_srcComponent() == 1:
                 samples.append((m.time_boot_ms, quat_pitch(m.q)))
             return abs(quat_pitch(m.q) - math.radians(-90)) < 1e-3
 
@@ -615,8 +627,15 @@ def test_px4_gimbal_attitude_quaternion_and_per_axis_rates() -> None:
                 )
             ),
         )
-        # PX4 takes a pitch angle and a yaw rate in the same message.
+        # PX4 ignores the GIMBAL_MANAGER_SET_PITCHYAW message (1.16)...
+        ignored = g.vehicle.state.counters.gimbal_commands_ignored
         g.conn.mav.gimbal_manager_set_pitchyaw_send(1, 1, 0, 0, 0.0, math.nan, math.nan, 0.5)
+        g.wait("HEARTBEAT")  # let it arrive
+        assert g.vehicle.state.counters.gimbal_commands_ignored == ignored + 1
+        # ...and takes a pitch angle and a yaw rate in the command (degrees).
+        yaw_rate_deg_s = math.degrees(0.5)
+        assert g.command(mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0.0, math.nan, math.nan,
+                         yaw_rate_deg_s, 0) == 0  # fmt: skip
         g.wait(
             "GIMBAL_DEVICE_ATTITUDE_STATUS",
             lambda m: (
@@ -642,7 +661,7 @@ def test_latency_hook_delays_replies() -> None:
 
 
 def test_vehicle_binds_loopback_and_stops_cleanly() -> None:
-    vehicle = MockVehicle(VehicleConfig(gcs_port=free_port()))
+    vehicle = MockVehicle(VehicleConfig(gcs_port=free_port(), **INSTANT))
     assert vehicle._sock.getsockname()[0] == "127.0.0.1"
     vehicle.start()
     thread = vehicle._thread
@@ -751,9 +770,9 @@ def test_garbage_parameters_do_not_kill_the_vehicle() -> None:
 def test_gimbal_yaw_lock_holds_earth_heading_while_the_vehicle_turns() -> None:
     with link(Flavour.PX4) as g:
         assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
-        g.conn.mav.gimbal_manager_set_pitchyaw_send(
-            1, 1, mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK, 0, 0.0, 0.0, math.nan, math.nan
-        )
+        lock = mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK
+        assert g.command(mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0.0, 0.0, math.nan, math.nan,
+                         lock) == 0  # fmt: skip
         mask = 0b111 << 6 | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
         def turn() -> None:  # stay on the ground, face east

@@ -32,11 +32,13 @@ from cinepilot.adapters.vehicle import (
     VehicleLink,
     VehicleTelemetry,
     decode_flight_mode,
+    euler_from_quaternion,
     load_signing_key,
     open_vehicle_link,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig, px4_custom_mode
+from sitl.vehicle import INSTANT_READINESS as INSTANT
 
 SPEED_UP = 4.0
 OWN = (1, 191)
@@ -80,7 +82,9 @@ async def connected(
     flavour: Flavour, speed_up: float = SPEED_UP, **overrides: Any
 ) -> AsyncIterator[tuple[MockVehicle, VehicleLink]]:
     port = free_port()
-    vehicle = MockVehicle(VehicleConfig(flavour=flavour, gcs_port=port), MonotonicClock(speed_up))
+    vehicle = MockVehicle(
+        VehicleConfig(flavour=flavour, gcs_port=port, **INSTANT), MonotonicClock(speed_up)
+    )
     link = open_vehicle_link("pymavlink", settings_for(port, flavour, **overrides))
     await link.start()  # bound before the vehicle's first packet
     vehicle.start()
@@ -130,7 +134,7 @@ async def settled(link: VehicleLink) -> None:
     """Full telemetry, and every stream request of the link answered (or given up)."""
     await link.wait_for(full_telemetry, 10.0)
     assert isinstance(link, MavlinkLink)
-    await until(lambda: len(link.stream_results) == 12, 10.0, "stream requests")
+    await until(lambda: len(link.stream_results) == 14, 10.0, "stream requests")
 
 
 async def barrier(link: VehicleLink) -> None:
@@ -222,8 +226,11 @@ def test_telemetry_arrives_after_stream_requests(flavour: Flavour) -> None:
             assert not t.armed and t.landed_state is LandedState.ON_GROUND
             assert t.local_position is not None and abs(t.local_position.position_ned_m[2]) < 0.1
             assert t.home is not None and t.home.latitude_deg == pytest.approx(47.397742)
-            assert t.gimbal_manager is not None and t.gimbal_manager.gimbal_device_id == 154
-            assert t.gimbal is not None and t.gimbal.yaw_in_earth_frame
+            ap = flavour is Flavour.ARDUPILOT
+            # ArduPilot's servo mount: device 1 of the autopilot, body-frame servo angles.
+            device = 1 if ap else 154
+            assert t.gimbal_manager is not None and t.gimbal_manager.gimbal_device_id == device
+            assert t.gimbal is not None and t.gimbal.yaw_in_earth_frame is not ap
             assert t.gimbal.pitch_rad == pytest.approx(0.0, abs=1e-3)
             assert t.camera is not None and t.camera.component_id == 100
             assert t.camera.vendor_name == "cinepilot"
@@ -239,15 +246,20 @@ def test_telemetry_arrives_after_stream_requests(flavour: Flavour) -> None:
             assert mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED in asked
             assert isinstance(link, MavlinkLink)
             # PX4 streams by default, so telemetry may beat the last request's ack.
-            await until(lambda: len(link.stream_results) == 12, 5.0, "stream requests")
+            await until(lambda: len(link.stream_results) == 14, 5.0, "stream requests")
             results = link.stream_results
             gimbal_key = (
                 mav.MAV_CMD_SET_MESSAGE_INTERVAL,
                 mav.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
             )
             gimbal_result = results[gimbal_key]
-            # The mock's gimbal streams from its own component, after the autopilot refused.
-            assert gimbal_result is not None and gimbal_result.target_component == 154
+            # ArduPilot's mount streams from the autopilot; PX4's gimbal from its component,
+            # after the autopilot refused.
+            assert gimbal_result is not None and gimbal_result.target_component == device
+            # PX4 has no EKF_STATUS_REPORT (ArduPilot's): refused, as by the firmware.
+            ekf_key = (mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT)
+            ekf = results.pop(ekf_key)
+            assert ekf is not None and ekf.accepted is ap
             assert all(r is not None and r.accepted for r in results.values()), results
             assert vehicle.state.counters.heartbeats_sent > 0
             # Our own heartbeat reaches the vehicle's side as an onboard controller.
@@ -372,10 +384,13 @@ def test_flight_commands_refused_unless_allowed() -> None:
 
 # ----------------------------------------------------------------------- gimbal
 def _pitchyaw_log(vehicle: MockVehicle) -> list[dict[str, float]]:
+    """The gimbal steering messages cinepilot sent (ArduPilot: SET_PITCHYAW; PX4, which
+    ignores that message: SET_ATTITUDE)."""
+    kinds = ("GIMBAL_MANAGER_SET_PITCHYAW", "GIMBAL_MANAGER_SET_ATTITUDE")
     return [
         dict(c.values)
         for c in vehicle.state.commands
-        if c.name == "GIMBAL_MANAGER_SET_PITCHYAW" and (c.source_system, c.source_component) == OWN
+        if c.name in kinds and (c.source_system, c.source_component) == OWN
     ]
 
 
@@ -426,14 +441,18 @@ def test_gimbal_control_and_pointing(flavour: Flavour) -> None:
             log = _pitchyaw_log(vehicle)
             assert log and len(log) == sent
             for values in log:
-                assert math.isfinite(values["pitch_rate"]) and math.isfinite(values["yaw_rate"])
-                assert values["gimbal_device_id"] == 154
                 if flavour is Flavour.ARDUPILOT:
-                    # Rates only take effect with both angles NaN on ArduPilot.
-                    assert math.isnan(values["pitch"]) and math.isnan(values["yaw"])
-                else:
+                    # Angle targets, rates unset: ArduPilot ignores angles sent with rates.
+                    assert values["gimbal_device_id"] == 1  # the servo mount, instance 1
                     assert values["pitch"] == pytest.approx(goal_pitch)
                     assert values["yaw"] == pytest.approx(goal_yaw)
+                    assert math.isnan(values["pitch_rate"]) and math.isnan(values["yaw_rate"])
+                else:
+                    assert values["gimbal_device_id"] == 154
+                    q = [values[f"q[{i}]"] for i in range(4)]
+                    _, pitch, yaw = euler_from_quaternion(q)
+                    assert pitch == pytest.approx(goal_pitch) and yaw == pytest.approx(goal_yaw)
+                    assert math.isnan(values["angular_velocity_y"])
             released = await link.release_gimbal_control()
             assert released.accepted
             assert vehicle.state.gimbal_primary_control == (0, 0)

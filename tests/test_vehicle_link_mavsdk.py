@@ -22,6 +22,7 @@ from cinepilot.adapters.vehicle import (
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig
+from sitl.vehicle import INSTANT_READINESS as INSTANT
 
 OWN = (1, 191)
 
@@ -51,7 +52,9 @@ async def until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
 @asynccontextmanager
 async def connected() -> AsyncIterator[tuple[MockVehicle, VehicleLink]]:
     port = free_port()
-    vehicle = MockVehicle(VehicleConfig(flavour=Flavour.PX4, gcs_port=port), MonotonicClock(2.0))
+    vehicle = MockVehicle(
+        VehicleConfig(flavour=Flavour.PX4, gcs_port=port, **INSTANT), MonotonicClock(2.0)
+    )
     link = open_vehicle_link(
         "mavsdk",
         LinkSettings(

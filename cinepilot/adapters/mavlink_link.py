@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import struct
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
@@ -38,15 +39,19 @@ from cinepilot.adapters.vehicle import (
     CommandParamsError,
     CommandResult,
     CommandTimeoutError,
+    EkfStatus,
     GeoPoint,
     GimbalManagerInformation,
     GimbalManagerStatus,
+    GimbalReportFrame,
     GlobalPosition,
+    HeardComponent,
     LandedState,
     LinkClosedError,
     LinkSettings,
     LocalPositionNed,
     MissingTelemetryError,
+    SysStatus,
     VehicleLink,
     check_gimbal_command,
     check_lens,
@@ -54,8 +59,9 @@ from cinepilot.adapters.vehicle import (
     decode_flight_mode,
     euler_from_quaternion,
     gimbal_attitude_from_status,
-    gimbal_rate_command,
+    is_prearm_text,
     load_signing_key,
+    quaternion_from_euler,
     require_finite,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
@@ -67,6 +73,11 @@ _SETPOINT_MASK = mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 _GIMBAL_EARTH_YAW = mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK | mav.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
 # Unsigned messages accepted even with signing required: radios cannot sign their status.
 _UNSIGNED_ALWAYS_OK = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+_FIXED_FRAMES = {"protocol": GimbalReportFrame.PROTOCOL, "body": GimbalReportFrame.BODY}
+# Integer MAV_PARAM_TYPEs (PX4 sends their bytes in the float field).
+_INT_PARAM_TYPES = frozenset({1, 2, 3, 4, 5, 6})
 
 
 def command_name(command_id: int) -> str:
@@ -103,6 +114,13 @@ class MavlinkLink(VehicleLink):
         self._locks: dict[tuple[int, int], asyncio.Lock] = {}
         self._start_s = clock()
         self._stream_results: dict[tuple[int, int], CommandResult | None] = {}
+        self._heard: dict[tuple[int, int], HeardComponent] = {}
+        self._param_waiters: dict[str, asyncio.Future[float]] = {}
+        # How the gimbal's attitude reports are to be read; None until resolved.
+        self._gimbal_frame: GimbalReportFrame | None = _FIXED_FRAMES.get(
+            settings.gimbal_report_frame
+        )
+        self._gimbal_frame_task: asyncio.Task[None] | None = None
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self) -> None:
@@ -198,8 +216,9 @@ class MavlinkLink(VehicleLink):
 
     def _handle(self, msg: Any) -> bool:
         kind = msg.get_type()
+        noted = kind == "HEARTBEAT" and self._note_heard(msg)
         if kind == "BAD_DATA" or msg.get_srcSystem() != self.settings.target_system:
-            return False
+            return noted  # another vehicle: only what was heard of it changed
         self._bump("messages_received")
         handler = self._handlers.get(kind)
         if handler is None:
@@ -207,6 +226,18 @@ class MavlinkLink(VehicleLink):
         now = self._clock()
         handler(self, msg, now)
         return True
+
+    def _note_heard(self, msg: Any) -> bool:
+        """Remember every sender of HEARTBEATs: it names a misconfigured vehicle."""
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        now = self._clock()
+        known = self._heard.get(key)
+        self._heard[key] = HeardComponent(key[0], key[1], int(msg.type), int(msg.autopilot), now)
+        # The snapshot is refreshed at most once a second per sender: it is for diagnosis.
+        if known is None or now - known.last_s >= 1.0:
+            self._set(heard=tuple(self._heard.values()))
+            return True
+        return False
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         comp = msg.get_srcComponent()
@@ -315,12 +346,106 @@ class MavlinkLink(VehicleLink):
         comp = msg.get_srcComponent()
         device = int(msg.gimbal_device_id) or comp  # 0: the sender is the device itself
         info = self._t.gimbal_manager
-        if info is not None and info.gimbal_device_id not in (0, device):
+        if info is not None and info.gimbal_device_id not in (0, device, comp):
             return  # another gimbal than the one the manager reports
-        vehicle_yaw = self._t.attitude.yaw_rad if self._t.attitude is not None else None
-        attitude = gimbal_attitude_from_status(now, device, msg.q, int(msg.flags), vehicle_yaw)
+        frame = self._gimbal_frame
+        if frame is None:
+            # The autopilot drives this mount itself: its parameters say how it reports.
+            if comp != self.settings.target_component:
+                frame = self._gimbal_frame = GimbalReportFrame.PROTOCOL
+            else:
+                if self._gimbal_frame_task is None:
+                    self._gimbal_frame_task = self._spawn(
+                        self._resolve_gimbal_frame(device), "gimbal-frame"
+                    )
+                return
+        att = self._t.attitude
+        attitude = gimbal_attitude_from_status(
+            now,
+            device,
+            msg.q,
+            int(msg.flags),
+            att.yaw_rad if att is not None else None,
+            frame,
+            (att.roll_rad, att.pitch_rad, att.yaw_rad) if att is not None else None,
+        )
         if attitude is not None:
             self._set(gimbal=attitude)
+
+    async def _resolve_gimbal_frame(self, device: int) -> None:
+        """Read the mount's parameters to learn whether it reports body-frame angles."""
+        frame = GimbalReportFrame.PROTOCOL
+        how = "gimbal protocol v2 frames"
+        try:
+            if self._flavour is AutopilotFlavour.ARDUPILOT:
+                index = device if device in (1, 2) else 1
+                mount_type = await self.read_parameter(f"MNT{index}_TYPE")
+                if int(mount_type) == 1:  # Servo: the servo angles, lean subtracted
+                    frame, how = GimbalReportFrame.BODY, f"MNT{index}_TYPE 1 (servo): body frame"
+                else:
+                    how = f"MNT{index}_TYPE {int(mount_type)}: gimbal protocol v2 frames"
+            else:
+                out = await self.read_parameter("MNT_MODE_OUT")
+                stab = await self.read_parameter("MNT_DO_STAB")
+                if int(out) == 0 and int(stab) != 0:  # AUX output, stabilised by PX4
+                    frame, how = GimbalReportFrame.BODY, f"MNT_DO_STAB {int(stab)}: body frame"
+                else:
+                    how = f"MNT_MODE_OUT {int(out)}, MNT_DO_STAB {int(stab)}: protocol frames"
+        except (CommandTimeoutError, LinkClosedError):
+            # ArduPilot's own mounts that report from the autopilot are servo mounts far
+            # more often than not; PX4's manager reports the commanded earth attitude.
+            if self._flavour is AutopilotFlavour.ARDUPILOT:
+                frame = GimbalReportFrame.BODY
+            how = f"mount parameters unreadable: assuming {frame.value} frame"
+        self._gimbal_frame = frame
+        self._set(gimbal_frame_note=how)
+        self._notify()
+
+    async def read_parameter(self, name: str, timeout_s: float | None = None) -> float:
+        """One parameter's value (PARAM_REQUEST_READ); integers decoded per autopilot."""
+        conn = self._require_conn()
+        assert self._loop is not None
+        timeout = self.settings.command_timeout_s if timeout_s is None else timeout_s
+        for _attempt in range(self.settings.command_retries + 1):
+            future = self._param_waiters.get(name)
+            if future is None or future.done():
+                future = self._loop.create_future()
+                self._param_waiters[name] = future
+            conn.mav.param_request_read_send(
+                self.settings.target_system,
+                self.settings.target_component,
+                name.encode("ascii"),
+                -1,
+            )
+            try:
+                return await asyncio.wait_for(asyncio.shield(future), timeout)
+            except asyncio.TimeoutError:
+                continue
+        self._param_waiters.pop(name, None)
+        raise CommandTimeoutError(f"parameter {name}: no PARAM_VALUE after retries")
+
+    def _on_param_value(self, msg: Any, now: float) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else _text(msg.param_id)
+        future = self._param_waiters.pop(name, None)
+        if future is None or future.done():
+            return
+        value = float(msg.param_value)
+        if self._flavour is AutopilotFlavour.PX4 and int(msg.param_type) in _INT_PARAM_TYPES:
+            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
+        future.set_result(value)
+
+    def _on_sys_status(self, msg: Any, now: float) -> None:
+        self._set(
+            sys_status=SysStatus(
+                received_s=now,
+                present=int(msg.onboard_control_sensors_present),
+                enabled=int(msg.onboard_control_sensors_enabled),
+                health=int(msg.onboard_control_sensors_health),
+            )
+        )
+
+    def _on_ekf_status(self, msg: Any, now: float) -> None:
+        self._set(ekf=EkfStatus(received_s=now, flags=int(msg.flags)))
 
     def _on_gimbal_manager_info(self, msg: Any, now: float) -> None:
         self._set(
@@ -377,6 +502,8 @@ class MavlinkLink(VehicleLink):
     def _on_status_text(self, msg: Any, now: float) -> None:
         text = msg.text if isinstance(msg.text, str) else _text(msg.text)
         self._set(last_status_text=text)
+        if is_prearm_text(text):
+            self._set(prearm_text=text)
 
     def _on_ack(self, msg: Any, now: float) -> None:
         s = self.settings
@@ -411,6 +538,9 @@ class MavlinkLink(VehicleLink):
         "CAMERA_SETTINGS": _on_camera_settings,
         "STATUSTEXT": _on_status_text,
         "COMMAND_ACK": _on_ack,
+        "SYS_STATUS": _on_sys_status,
+        "EKF_STATUS_REPORT": _on_ekf_status,
+        "PARAM_VALUE": _on_param_value,
     }
 
     # ----------------------------------------------------------------- streams
@@ -429,6 +559,8 @@ class MavlinkLink(VehicleLink):
             (interval, mav.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS, fast_us, (ap, gim)),
             (interval, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, slow_us, (ap,)),
             (interval, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, slow_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_SYS_STATUS, slow_us, (ap,)),
+            (interval, mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, slow_us, (ap,)),
             (interval, mav.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS, slow_us, (ap,)),
             (interval, mav.MAVLINK_MSG_ID_HOME_POSITION, slow_us, (ap,)),
             (interval, mav.MAVLINK_MSG_ID_CAMERA_SETTINGS, slow_us, (cam,)),
@@ -603,27 +735,34 @@ class MavlinkLink(VehicleLink):
         conn = self._require_conn()
         self._checked(lambda: check_gimbal_command(command))
         s = self.settings
+        # Angle targets, earth-frame yaw, rates unset: both autopilots point a mount at an
+        # angle target directly (a servo mount at once), so the reported attitude follows
+        # the plan without a loop closed here. Rates with angles are ignored by ArduPilot
+        # and a rate-only target drifts (it is integrated on the autopilot).
         if self._flavour is AutopilotFlavour.ARDUPILOT:
-            # ArduPilot ignores angles and rates sent together and follows rates only with
-            # both angles NaN (the protocol's "unset", the one NaN this link ever sends);
-            # the angle goal then rides in the rate as a P-term on the measured attitude.
-            pitch_rate, yaw_rate = gimbal_rate_command(
-                command, self._t.gimbal, s.gimbal_rate_gain_1_s, s.gimbal_max_rate_rad_s
+            conn.mav.gimbal_manager_set_pitchyaw_send(
+                s.target_system,
+                s.target_component,
+                _GIMBAL_EARTH_YAW,
+                self._gimbal_device_id(),
+                command.pitch_rad,
+                command.yaw_rad,
+                math.nan,
+                math.nan,
             )
-            pitch, yaw = math.nan, math.nan
         else:
-            pitch, yaw = command.pitch_rad, command.yaw_rad
-            pitch_rate, yaw_rate = command.pitch_rate_rad_s, command.yaw_rate_rad_s
-        conn.mav.gimbal_manager_set_pitchyaw_send(
-            s.target_system,
-            s.target_component,
-            _GIMBAL_EARTH_YAW,
-            self._gimbal_device_id(),
-            pitch,
-            yaw,
-            pitch_rate,
-            yaw_rate,
-        )
+            # PX4 (1.16) ignores the GIMBAL_MANAGER_SET_PITCHYAW message; it applies
+            # GIMBAL_MANAGER_SET_ATTITUDE.
+            conn.mav.gimbal_manager_set_attitude_send(
+                s.target_system,
+                s.target_component,
+                _GIMBAL_EARTH_YAW,
+                self._gimbal_device_id(),
+                quaternion_from_euler(0.0, command.pitch_rad, command.yaw_rad),
+                math.nan,
+                math.nan,
+                math.nan,
+            )
         self._bump("gimbal_commands_sent")
 
     async def set_camera_zoom_focus(

@@ -43,6 +43,7 @@ from cinepilot.adapters.vehicle import (
     GeoPoint,
     GimbalAttitude,
     GimbalManagerStatus,
+    GimbalReportFrame,
     GlobalPosition,
     LandedState,
     LinkClosedError,
@@ -56,7 +57,6 @@ from cinepilot.adapters.vehicle import (
     check_setpoint,
     decode_flight_mode,
     gimbal_attitude_from_status,
-    gimbal_rate_command,
     require_finite,
     wrap_pi,
 )
@@ -376,9 +376,31 @@ class MavsdkLink(VehicleLink):
             [float(v) for v in fields.get("q", ())],
             int(fields.get("flags", 0)),
             att.yaw_rad if att is not None else None,
+            self._report_frame(int(msg.component_id)),
+            (att.roll_rad, att.pitch_rad, att.yaw_rad) if att is not None else None,
         )
         if attitude is not None:
             self._set(gimbal=attitude)
+
+    def _report_frame(self, component: int) -> GimbalReportFrame:
+        """How to read a raw attitude status from ``component``.
+
+        "auto": a mount that ArduPilot drives itself (status from the autopilot's own
+        component) is taken to be its servo mount, which reports body-frame servo angles;
+        the pymavlink backend reads MNTx_TYPE to be sure, MAVSDK's parameter plugin cannot
+        be used on this link before the autopilot is discovered.
+        """
+        setting = self.settings.gimbal_report_frame
+        if setting == "body":
+            return GimbalReportFrame.BODY
+        if setting == "protocol":
+            return GimbalReportFrame.PROTOCOL
+        if (
+            self._flavour is AutopilotFlavour.ARDUPILOT
+            and component == self.settings.target_component
+        ):
+            return GimbalReportFrame.BODY
+        return GimbalReportFrame.PROTOCOL
 
     def _on_gimbal_control(self, c: Any, now: float) -> None:
         self._set(
@@ -531,28 +553,16 @@ class MavsdkLink(VehicleLink):
 
         gimbal = self._plugin("gimbal")
         self._checked(lambda: check_gimbal_command(command))
-        s = self.settings
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            pitch_rate, yaw_rate = gimbal_rate_command(
-                command, self._t.gimbal, s.gimbal_rate_gain_1_s, s.gimbal_max_rate_rad_s
-            )
-            await gimbal.set_angular_rates(
-                self._gimbal_id,
-                0.0,
-                math.degrees(pitch_rate),
-                math.degrees(yaw_rate),
-                GimbalMode.YAW_LOCK,
-                SendMode.STREAM,
-            )
-        else:
-            await gimbal.set_angles(
-                self._gimbal_id,
-                0.0,
-                math.degrees(command.pitch_rad),
-                math.degrees(command.yaw_rad),
-                GimbalMode.YAW_LOCK,
-                SendMode.STREAM,
-            )
+        # Angle targets with an earth-frame yaw on both autopilots (GIMBAL_MANAGER_SET_
+        # ATTITUDE, rates unset): ArduPilot and PX4 point the mount at them directly.
+        await gimbal.set_angles(
+            self._gimbal_id,
+            0.0,
+            math.degrees(command.pitch_rad),
+            math.degrees(command.yaw_rad),
+            GimbalMode.YAW_LOCK,
+            SendMode.STREAM,
+        )
         self._bump("gimbal_commands_sent")
 
     async def set_camera_zoom_focus(

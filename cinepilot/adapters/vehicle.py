@@ -54,6 +54,25 @@ _MAV_RESULT_NAMES = {
 }
 
 
+_MAV_AUTOPILOT_NAMES = {
+    0: "generic autopilot",
+    3: "ArduPilot",
+    8: "no autopilot (MAV_AUTOPILOT_INVALID)",
+    12: "PX4",
+}
+
+# MAV_TYPE of components that are not vehicles: GCS, onboard controller, gimbal, camera.
+_NOT_VEHICLES = frozenset({6, 18, 26, 30})
+# SYS_STATUS sensor bit that reports the autopilot's pre-arm checks (MAV_SYS_STATUS_SENSOR).
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+# EKF_STATUS_REPORT flags (ArduPilot, EKF_STATUS_FLAGS).
+EKF_POS_HORIZ_ABS = 16
+EKF_CONST_POS_MODE = 128
+EKF_PRED_POS_HORIZ_ABS = 512
+EKF_GPS_GLITCHING = 32768
+EKF_UNINITIALIZED = 1024
+
+
 # --------------------------------------------------------------------------- errors
 class VehicleLinkError(RuntimeError):
     """Base of the vehicle link's errors."""
@@ -128,8 +147,8 @@ class LinkSettings:
     ``signing_key_file``: 32 raw bytes or 64 hex characters, mode 0600 or stricter.
     ``signing_allow_unsigned``: accept unsigned incoming messages (for an autopilot that
     does not sign); otherwise only unsigned RADIO_STATUS is accepted, as radios cannot sign.
-    ``gimbal_rate_gain_1_s``: proportional gain that turns the gimbal angle error into a
-    rate where the autopilot only takes rates (ArduPilot).
+    ``gimbal_max_rate_rad_s``: the camera's rate limit (the clamp's), for backends that
+    steer the gimbal by rates.
     ``allow_flight_commands``: arming, disarming, mode changes, takeoff and landing are
     refused unless this is true (SPEC: only when the config allows it, e.g. simulator).
     """
@@ -150,9 +169,11 @@ class LinkSettings:
     slow_stream_rate_hz: float = 2.0
     command_timeout_s: float = 1.0
     command_retries: int = 3
-    gimbal_rate_gain_1_s: float = 2.0
     gimbal_max_rate_rad_s: float = 1.5
     allow_flight_commands: bool = False
+    #: How GIMBAL_DEVICE_ATTITUDE_STATUS is read: "auto" (from the mount's parameters
+    #: where the autopilot drives the mount itself), "protocol" or "body".
+    gimbal_report_frame: str = "auto"
 
     def __post_init__(self) -> None:
         if not self.connection:
@@ -176,9 +197,10 @@ class LinkSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise LinkSettingsError(f"{name}: must be a finite number > 0, got {value}")
-        if not (math.isfinite(self.gimbal_rate_gain_1_s) and self.gimbal_rate_gain_1_s >= 0.0):
+        if self.gimbal_report_frame not in ("auto", "protocol", "body"):
             raise LinkSettingsError(
-                f"gimbal_rate_gain_1_s: must be finite and >= 0, got {self.gimbal_rate_gain_1_s}"
+                f"gimbal_report_frame: {self.gimbal_report_frame!r} is not one of "
+                "'auto', 'protocol', 'body'"
             )
         if self.command_retries < 0:
             raise LinkSettingsError(f"command_retries: must be >= 0, got {self.command_retries}")
@@ -403,6 +425,42 @@ class CameraInformation:
 
 
 @dataclass(frozen=True)
+class SysStatus:
+    """SYS_STATUS sensor bitmasks (MAV_SYS_STATUS_SENSOR): present, enabled, healthy."""
+
+    received_s: float
+    present: int
+    enabled: int
+    health: int
+
+
+@dataclass(frozen=True)
+class EkfStatus:
+    """EKF_STATUS_REPORT.flags (ArduPilot's estimator solution, EKF_STATUS_FLAGS)."""
+
+    received_s: float
+    flags: int
+
+
+@dataclass(frozen=True)
+class HeardComponent:
+    """A HEARTBEAT heard on the link, from any system (also ones not configured)."""
+
+    system_id: int
+    component_id: int
+    mav_type: int
+    autopilot: int
+    last_s: float
+
+    def describe(self) -> str:
+        kind = _MAV_AUTOPILOT_NAMES.get(self.autopilot, f"autopilot type {self.autopilot}")
+        return (
+            f"system {self.system_id} component {self.component_id} "
+            f"({kind}, MAV_TYPE {self.mav_type})"
+        )
+
+
+@dataclass(frozen=True)
 class CameraSettings:
     received_s: float
     component_id: int
@@ -491,6 +549,14 @@ class VehicleTelemetry:
     last_ack: CommandResult | None = None
     last_status_text: str | None = None
     components: frozenset[int] = field(default_factory=frozenset)
+    sys_status: SysStatus | None = None
+    ekf: EkfStatus | None = None
+    #: The autopilot's last word on why it cannot arm ("PreArm: ...", "Arm: ...").
+    prearm_text: str | None = None
+    #: Every (system, component) that sent a HEARTBEAT, the configured one included.
+    heard: tuple[HeardComponent, ...] = ()
+    #: How the gimbal's reports are read, and why (set once resolved).
+    gimbal_frame_note: str | None = None
 
     @property
     def heartbeat_age_s(self) -> float:
@@ -502,6 +568,109 @@ class VehicleTelemetry:
     @property
     def airborne(self) -> bool:
         return self.landed_state in (LandedState.IN_AIR, LandedState.LANDING)
+
+
+@dataclass(frozen=True)
+class ArmingReadiness:
+    """Whether the autopilot can be armed for a guided flight, and if not what is missing."""
+
+    ready: bool
+    waiting_for: str  # empty when ready
+
+    def describe(self) -> str:
+        return "ready to arm" if self.ready else f"waiting for {self.waiting_for}"
+
+
+def arming_readiness(
+    t: VehicleTelemetry, flavour: AutopilotFlavour, max_age_s: float = 3.0
+) -> ArmingReadiness:
+    """What the vehicle still needs before it accepts an arm in its guided mode.
+
+    Read the way each autopilot reports it: a live HEARTBEAT, a position estimate
+    (LOCAL_POSITION_NED; ArduPilot sends it only once its EKF has an absolute position),
+    ArduPilot's EKF_STATUS_REPORT (absolute horizontal position, not in constant-position
+    mode, no GPS glitch: without these GUIDED arming fails with "Need Position Estimate"),
+    and the pre-arm bit of SYS_STATUS where the autopilot checks it (PX4 sets its health
+    bit once its health checks pass; ArduPilot enables it when ARMING_CHECK is on).
+    The autopilot's own last "PreArm:" text is quoted when it explains the wait.
+    """
+
+    def fresh(received_s: float) -> bool:
+        return t.now_s - received_s <= max_age_s
+
+    def waiting(what: str) -> ArmingReadiness:
+        why = f" (autopilot: {t.prearm_text!r})" if t.prearm_text else ""
+        return ArmingReadiness(False, what + why)
+
+    if t.heartbeat_s is None or t.heartbeat_age_s > max_age_s:
+        return ArmingReadiness(False, "the autopilot's HEARTBEAT")
+    if flavour is AutopilotFlavour.ARDUPILOT:
+        if t.ekf is None or not fresh(t.ekf.received_s):
+            return waiting("the EKF status (EKF_STATUS_REPORT)")
+        flags = t.ekf.flags
+        if flags & EKF_UNINITIALIZED or not flags & EKF_POS_HORIZ_ABS:
+            return waiting(f"the EKF to use GPS (no absolute position yet, flags {flags:#x})")
+        if flags & EKF_CONST_POS_MODE or not flags & EKF_PRED_POS_HORIZ_ABS:
+            return waiting(f"the EKF to leave constant-position mode (flags {flags:#x})")
+        if flags & EKF_GPS_GLITCHING:
+            return waiting(f"the GPS glitch to clear (EKF flags {flags:#x})")
+    if t.local_position is None or not fresh(t.local_position.received_s):
+        return waiting("a position estimate (LOCAL_POSITION_NED)")
+    st = t.sys_status
+    if st is None or not fresh(st.received_s):
+        return waiting("the system status (SYS_STATUS)")
+    # ArduPilot marks the bit present always and enabled only with ARMING_CHECK on; PX4
+    # sets only the health bit, once its checks pass.
+    checked = flavour is AutopilotFlavour.PX4 or st.enabled & MAV_SYS_STATUS_PREARM_CHECK
+    if checked and not st.health & MAV_SYS_STATUS_PREARM_CHECK:
+        return waiting("the pre-arm checks to pass")
+    if flavour is AutopilotFlavour.PX4 and (t.home is None or t.global_position is None):
+        return waiting("a home position and a global position (needed for the takeoff)")
+    return ArmingReadiness(True, "")
+
+
+def identity_problem(
+    t: VehicleTelemetry, settings: LinkSettings, linger_s: float = 5.0
+) -> str | None:
+    """Why the configured autopilot is not the one heard, or None when it is.
+
+    Names what was heard instead: another system id, the autopilot on another component,
+    or another autopilot type than the configured flavour, each with the config key to fix.
+    """
+    want_sys, want_comp = settings.target_system, settings.target_component
+    recent = [h for h in t.heard if t.now_s - h.last_s <= linger_s]
+    mine = [h for h in recent if h.system_id == want_sys and h.component_id == want_comp]
+    if mine:
+        hb = mine[0]
+        flavour = {3: AutopilotFlavour.ARDUPILOT, 12: AutopilotFlavour.PX4}.get(hb.autopilot)
+        if flavour is not None and flavour is not settings.autopilot:
+            return (
+                f"the config names a {settings.autopilot.value!r} autopilot but "
+                f"{hb.describe()} is {flavour.value}: set vehicle.autopilot = "
+                f"{flavour.value!r}"
+            )
+        return None
+    # Only vehicles count: GCSs, companions, gimbals and cameras share links all the time.
+    autopilots = [
+        h for h in recent if h.autopilot not in (8,) and h.mav_type not in (6, 18, 26, 30)
+    ]
+    if not autopilots:
+        if recent:
+            return "no autopilot heard on the link, only " + "; ".join(h.describe() for h in recent)
+        return None
+    same_system = [h for h in autopilots if h.system_id == want_sys]
+    if same_system:
+        h = same_system[0]
+        return (
+            f"no HEARTBEAT from system {want_sys} component {want_comp}, but {h.describe()} "
+            f"was heard: set vehicle.target_component_id = {h.component_id}"
+        )
+    h = autopilots[0]
+    return (
+        f"no HEARTBEAT from system {want_sys} component {want_comp}; heard {h.describe()} "
+        f"instead: set vehicle.target_system_id = {h.system_id} (and system_id = "
+        f"{h.system_id}, cinepilot's own)"
+    )
 
 
 # ------------------------------------------------------------------ value checking
@@ -527,6 +696,28 @@ def wrap_pi(angle_rad: float) -> float:
     return math.atan2(math.sin(angle_rad), math.cos(angle_rad))
 
 
+def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> list[float]:
+    """w-x-y-z quaternion of ZYX Euler angles (the inverse of ``euler_from_quaternion``)."""
+    cr, sr = math.cos(roll_rad / 2.0), math.sin(roll_rad / 2.0)
+    cp, sp = math.cos(pitch_rad / 2.0), math.sin(pitch_rad / 2.0)
+    cy, sy = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+_PREARM_PREFIXES = ("prearm:", "arm:", "preflight fail", "arming denied", "failsafe")
+
+
+def is_prearm_text(text: str) -> bool:
+    """A STATUSTEXT that says why the autopilot will not arm (ArduPilot or PX4 wording)."""
+    low = text.strip().lower()
+    return low.startswith(_PREARM_PREFIXES) or "not ready" in low or "need position" in low
+
+
 def euler_from_quaternion(q: Sequence[float]) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in radians, ZYX convention, from a w-x-y-z quaternion."""
     w, x, y, z = (float(v) for v in q)
@@ -536,34 +727,57 @@ def euler_from_quaternion(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def gimbal_rate_command(
-    command: GimbalCommand,
-    measured: GimbalAttitude | None,
-    gain_1_s: float,
-    max_rate_rad_s: float,
-) -> tuple[float, float]:
-    """(pitch_rate, yaw_rate) in rad/s: feed-forward plus a P-term on the angle error.
-
-    For gimbal managers that only follow rates (ArduPilot ignores angles sent with rates),
-    the angle goal would otherwise be lost and the camera would drift; the P-term on the
-    measured earth-frame attitude closes that loop here. Clamped to ``max_rate_rad_s``.
-    """
-    pitch_rate = command.pitch_rate_rad_s
-    yaw_rate = command.yaw_rate_rad_s
-    if measured is not None:
-        pitch_rate += gain_1_s * (command.pitch_rad - measured.pitch_rad)
-        if measured.yaw_earth_rad is not None:
-            yaw_rate += gain_1_s * wrap_pi(command.yaw_rad - measured.yaw_earth_rad)
-
-    def clamp(v: float) -> float:
-        return max(-max_rate_rad_s, min(max_rate_rad_s, v))
-
-    return clamp(pitch_rate), clamp(yaw_rate)
-
-
 GIMBAL_DEVICE_FLAGS_YAW_LOCK = 16
 GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME = 32
 GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME = 64
+
+
+def _rotation_zyx(roll: float, pitch: float, yaw: float) -> list[list[float]]:
+    """Body-to-NED rotation matrix of ZYX Euler angles (yaw, then pitch, then roll)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+
+
+def _euler_zyx(m: list[list[float]]) -> tuple[float, float, float]:
+    roll = math.atan2(m[2][1], m[2][2])
+    pitch = math.asin(max(-1.0, min(1.0, -m[2][0])))
+    yaw = math.atan2(m[1][0], m[0][0])
+    return roll, pitch, yaw
+
+
+def compose_body_mount(
+    vehicle_rpy_rad: tuple[float, float, float], mount_rpy_rad: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """Earth-frame camera (roll, pitch, yaw) of a mount at body-frame servo angles.
+
+    A servo gimbal holds the camera at ``mount_rpy_rad`` relative to the airframe, so the
+    camera's attitude in NED is the vehicle's rotation followed by the mount's.
+    """
+    a = _rotation_zyx(*vehicle_rpy_rad)
+    b = _rotation_zyx(*mount_rpy_rad)
+    m = [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+    return _euler_zyx(m)
+
+
+class GimbalReportFrame(enum.Enum):
+    """How a GIMBAL_DEVICE_ATTITUDE_STATUS quaternion is to be read.
+
+    ``PROTOCOL``: as gimbal protocol v2 says (roll and pitch relative to the horizon, yaw
+    in the earth or vehicle frame by the flags): brushless gimbals, PX4's gimbal manager
+    without stabilisation. ``BODY``: body-frame mount angles whatever the flags say:
+    ArduPilot's servo mount (MNTx_TYPE 1) fills the quaternion with the servo angles it
+    demands (earth-frame target minus the vehicle's lean) yet sends flags ROLL_LOCK |
+    PITCH_LOCK | YAW_IN_VEHICLE_FRAME; PX4's AUX output with MNT_DO_STAB does the same.
+    """
+
+    PROTOCOL = "protocol"
+    BODY = "body"
 
 
 def gimbal_attitude_from_status(
@@ -572,12 +786,33 @@ def gimbal_attitude_from_status(
     q_wxyz: Sequence[float],
     flags: int,
     vehicle_yaw_rad: float | None,
+    frame: GimbalReportFrame = GimbalReportFrame.PROTOCOL,
+    vehicle_rpy_rad: tuple[float, float, float] | None = None,
 ) -> GimbalAttitude | None:
-    """GIMBAL_DEVICE_ATTITUDE_STATUS (quaternion + flags) as earth-frame camera angles."""
+    """GIMBAL_DEVICE_ATTITUDE_STATUS (quaternion + flags) as earth-frame camera angles.
+
+    With ``frame`` BODY the quaternion is composed with the vehicle's attitude
+    (``vehicle_rpy_rad``; None until an attitude arrived, and then no attitude is
+    returned rather than a wrong one).
+    """
     q = list(q_wxyz)
     if len(q) != 4 or not all(math.isfinite(v) for v in q):
         return None
     roll, pitch, yaw = euler_from_quaternion(q)
+    if frame is GimbalReportFrame.BODY:
+        if vehicle_rpy_rad is None:
+            return None
+        roll_e, pitch_e, yaw_e = compose_body_mount(vehicle_rpy_rad, (roll, pitch, yaw))
+        return GimbalAttitude(
+            received_s=received_s,
+            gimbal_device_id=device_id,
+            roll_rad=roll_e,
+            pitch_rad=pitch_e,
+            yaw_earth_rad=wrap_pi(yaw_e),
+            yaw_body_rad=wrap_pi(yaw_e - vehicle_rpy_rad[2]),
+            yaw_in_earth_frame=False,
+            flags=flags,
+        )
     if flags & GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
         earth = True
     elif flags & GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
@@ -838,6 +1073,7 @@ def open_vehicle_link(
 
 __all__ = [
     "BACKENDS",
+    "ArmingReadiness",
     "AttitudeEuler",
     "AutopilotFlavour",
     "BackendUnavailableError",
@@ -847,13 +1083,16 @@ __all__ = [
     "CommandParamsError",
     "CommandResult",
     "CommandTimeoutError",
+    "EkfStatus",
     "FlightCommandsNotAllowedError",
     "FlightMode",
     "GeoPoint",
     "GimbalAttitude",
     "GimbalManagerInformation",
     "GimbalManagerStatus",
+    "GimbalReportFrame",
     "GlobalPosition",
+    "HeardComponent",
     "LandedState",
     "LinkClosedError",
     "LinkCounters",
@@ -866,11 +1105,15 @@ __all__ = [
     "SigningKeyFormatError",
     "SigningKeyPermissionError",
     "SigningNotSupportedError",
+    "SysStatus",
     "UnknownBackendError",
     "VehicleLink",
     "VehicleLinkError",
     "VehicleTelemetry",
+    "arming_readiness",
+    "compose_body_mount",
     "decode_flight_mode",
+    "identity_problem",
     "load_signing_key",
     "open_vehicle_link",
 ]

@@ -128,6 +128,14 @@ class VehicleConfig(Section):
     """May cinepilot switch into the guided mode? Normally the pilot does."""
     takeoff_altitude_m: PositiveReal = Field(default=5.0, le=120.0)
     """Takeoff altitude above home, metres (used only when allow_takeoff)."""
+    arming_wait_s: PositiveReal = Field(default=180.0, le=3600.0)
+    """How long autostart waits, seconds, for the vehicle to be ready to arm (EKF position,
+    pre-arm checks) before it gives up and says what was missing (used only when
+    allow_arming)."""
+    gimbal_report_frame: Literal["auto", "protocol", "body"] = "auto"
+    """How GIMBAL_DEVICE_ATTITUDE_STATUS is read: 'auto' (from the mount's parameters where
+    the autopilot drives the mount itself: ArduPilot's servo mount reports body-frame servo
+    angles), 'protocol' (gimbal protocol v2 frames) or 'body'."""
 
     @field_validator("connection")
     @classmethod

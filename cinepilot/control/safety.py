@@ -39,13 +39,37 @@ def _without_outward(vec: FloatArray, direction: FloatArray) -> FloatArray:
     return vec - out * direction if out > 0.0 else vec
 
 
+#: The braking envelope assumes this share of the acceleration limit: the vehicle also
+#: needs authority to hold its attitude and follow the rest of the setpoint while braking.
+BRAKING_SHARE = 0.5
+
+
+def _braking_cap(v: FloatArray, direction: FloatArray, gap_m: float, decel_m_s2: float) -> bool:
+    """Cap the velocity towards a limit ``gap_m`` away so that it can stop before it.
+
+    ``direction`` is the unit vector towards the limit. Returns True when capped.
+    """
+    toward = float(np.dot(v, direction))
+    allowed = math.sqrt(2.0 * decel_m_s2 * max(gap_m, 0.0))
+    if toward <= allowed:
+        return False
+    v -= (toward - allowed) * direction
+    return True
+
+
 def clamp_vehicle_setpoint(
     sp: VehicleSetpoint,
     limits: SafetyLimits,
     home_ned_m: FloatArray,
     targets_ned_m: Iterable[FloatArray] = (),
 ) -> tuple[VehicleSetpoint | None, tuple[str, ...]]:
-    """Clamp position (altitude band, geofence, distance to targets), speed and acceleration."""
+    """Clamp position (altitude band, geofence, distance to targets), speed and acceleration.
+
+    Besides the positions, a braking envelope: the velocity towards the geofence, the
+    altitude floor and ceiling may not exceed what the vehicle can shed before reaching
+    them (``sqrt(2 a d)`` with ``BRAKING_SHARE`` of the acceleration limit), so a vehicle
+    that follows the setpoints, or is told to hold when a plan runs out, stops inside.
+    """
     if not _finite(sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, sp.yaw_rad,
                    sp.yaw_rate_rad_s, home_ned_m):  # fmt: skip
         return None, ("non_finite",)
@@ -89,6 +113,17 @@ def clamp_vehicle_setpoint(
         p[2] = down_high
         stop_along(np.array([0.0, 0.0, 1.0]))
         reasons.append("altitude")
+    decel = BRAKING_SHARE * limits.max_acceleration_m_s2
+    horizontal = p[0:2] - home[0:2]
+    r = float(np.linalg.norm(horizontal))
+    if r > 1e-6:
+        outward = np.array([horizontal[0] / r, horizontal[1] / r, 0.0])
+        if _braking_cap(v, outward, limits.geofence_radius_m - r, decel):
+            reasons.append("geofence_braking")
+    climb = _braking_cap(v, np.array([0.0, 0.0, -1.0]), p[2] - down_low, decel)
+    sink = _braking_cap(v, np.array([0.0, 0.0, 1.0]), down_high - p[2], decel)
+    if climb or sink:
+        reasons.append("altitude_braking")
     v, cut_v = _clip_norm(v, limits.max_speed_m_s)
     if cut_v:
         reasons.append("speed")

@@ -91,6 +91,9 @@ class DaemonOptions:
     lens_max_age_s: float = 1.0
     px4_takeover_lockout_s: float = 5.0
     distance_margin_m: float = 0.5
+    #: How long the vehicle takes to follow a setpoint: near the geofence, the plan keeps
+    #: the distance it covers in that time at full speed on top of the margin above.
+    vehicle_lag_s: float = 0.3
     #: The plan stays this far inside the altitude band: the vehicle lags its setpoints.
     altitude_margin_m: float = 0.5
     #: Print events on stdout (the service's journal); always in the flight log.
@@ -127,12 +130,15 @@ class Daemon:
         # vehicle tracks its setpoints with a lag and the targets are estimates. The clamp
         # before every send keeps the limits themselves.
         safety = self.settings.safety
+        self.fence_margin_m = options.distance_margin_m + options.vehicle_lag_s * (
+            safety.max_speed_m_s
+        )
         self.mpc_settings = replace(
             self.settings,
             safety=replace(
                 safety,
                 min_target_distance_m=safety.min_target_distance_m + options.distance_margin_m,
-                geofence_radius_m=max(safety.geofence_radius_m - options.distance_margin_m, 1.0),
+                geofence_radius_m=max(safety.geofence_radius_m - self.fence_margin_m, 1.0),
                 altitude_m=_inset(safety.altitude_m, options.altitude_margin_m),
             ),
         )
@@ -202,6 +208,13 @@ class Daemon:
             await self._start(loop)
             self.notifier.ready()
             self.event("start", f"engagement {self.decision.state.value}: {self.decision.reason}")
+            planned, limits = self.mpc_settings.safety, self.settings.safety
+            self.event("limits", (
+                "the plan keeps margins inside the limits for the vehicle's lag: geofence "
+                f"{planned.geofence_radius_m:.1f} m (limit {limits.geofence_radius_m:.1f} m), "
+                f"altitude {planned.altitude_m.low:.2f}-{planned.altitude_m.high:.2f} m, "
+                f"target distance >= {planned.min_target_distance_m:.1f} m; the clamp holds the "
+                "limits themselves, with a braking envelope"))  # fmt: skip
             self._spawn(self._input_loop())
             self._spawn(self._mpc_loop())
             self._spawn(self._stream_loop())
@@ -237,13 +250,17 @@ class Daemon:
 
     async def _start(self, loop: asyncio.AbstractEventLoop) -> None:
         pinned = PinnedLens() if self.options.baseline else None
+
         # The MPC runs in its own process, so nothing in this one slows a solve. Building
         # it loads the compiled solver code from the cache, or compiles it the first time
         # (seconds; `cinepilot build-solver` does it ahead): said with its time.
-        mpc = SolverProcess(
-            self.mpc_settings, self.camera, pinned_lens=pinned,
-            progress=lambda line: loop.call_soon_threadsafe(self.event, "solver", line),
-        )  # fmt: skip
+        def progress(line: str) -> None:
+            # A first build compiles for seconds to minutes (a Pi, a long horizon): systemd
+            # is told to wait for it rather than kill the start at TimeoutStartSec.
+            self.notifier.notify("EXTEND_TIMEOUT_USEC=900000000", f"STATUS=solver: {line}")
+            loop.call_soon_threadsafe(self.event, "solver", line)
+
+        mpc = SolverProcess(self.mpc_settings, self.camera, pinned_lens=pinned, progress=progress)
         t0 = time.perf_counter()
         try:
             await loop.run_in_executor(self._executor, mpc.start)

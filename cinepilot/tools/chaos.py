@@ -45,6 +45,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="folder for the flight log")
 
 
+def gimbal_message_problem(name: str, values: dict[str, float], rate_limit: float) -> str | None:
+    """What is wrong with a gimbal manager message as it reached the vehicle, or None.
+
+    NaN is the protocol's "unset": a message sets angles or rates, and leaves the other
+    pair NaN (ArduPilot ignores both together); infinity is never allowed, and a set rate
+    stays within the limit.
+    """
+    angles: tuple[str, ...]
+    rates: tuple[str, ...]
+    if name == "GIMBAL_MANAGER_SET_PITCHYAW":
+        angles, rates = ("pitch", "yaw"), ("pitch_rate", "yaw_rate")
+    else:
+        angles = tuple(f"q[{i}]" for i in range(4))
+        rates = ("angular_velocity_x", "angular_velocity_y", "angular_velocity_z")
+    if any(math.isinf(values[k]) for k in angles + rates):
+        return f"infinite value in {name} {values}"
+    set_angles = all(math.isfinite(values[k]) for k in angles)
+    set_rates = all(math.isfinite(values[k]) for k in rates)
+    if set_angles == set_rates and name == "GIMBAL_MANAGER_SET_PITCHYAW":
+        return f"{name} sets {'both' if set_angles else 'neither'} angles and rates {values}"
+    if not set_angles and not set_rates:
+        return f"{name} sets nothing {values}"
+    if set_rates and any(abs(values[k]) > rate_limit + 1e-6 for k in rates):
+        return f"{name} rate over the limit {values}"
+    return None
+
+
 @dataclass
 class Invariants:
     """What is checked on every command that reached the vehicle or the lens."""
@@ -79,14 +106,10 @@ class Invariants:
                 self.violations.append(f"setpoint speed over the limit {values}")
             if max(abs(values[k]) for k in ("afx", "afy", "afz")) > self.accel_m_s2 + eps:
                 self.violations.append(f"setpoint acceleration over the limit {values}")
-        elif name == "GIMBAL_MANAGER_SET_PITCHYAW":
-            for k in ("pitch_rate", "yaw_rate"):
-                v = values[k]
-                if not math.isfinite(v) or abs(v) > self.gimbal_rate_rad_s + 1e-6:
-                    self.violations.append(f"gimbal {k} {v}")
-            for k in ("pitch", "yaw"):  # NaN is the protocol's "unset"; inf never is
-                if math.isinf(values[k]):
-                    self.violations.append(f"gimbal {k} {values[k]}")
+        elif name in ("GIMBAL_MANAGER_SET_PITCHYAW", "GIMBAL_MANAGER_SET_ATTITUDE"):
+            problem = gimbal_message_problem(name, values, self.gimbal_rate_rad_s)
+            if problem is not None:
+                self.violations.append(problem)
 
     def lens_command(self, cmd: Any) -> None:
         self.checked += 1

@@ -1,10 +1,17 @@
 """``cinepilot sim``: the whole system on this machine, over real loopback sockets.
 
-Three processes besides this one: the mock vehicle (MAVLink over UDP on 127.0.0.1), the
-world (the scene's noisy tracks and the simulated lens on Zenoh) and the daemon itself,
-``cinepilot run``, unchanged, with the simulator's config (which allows it to arm, take
-off and switch to the guided mode). It flies the shot script, lands, and writes the
-flight log, the plots, rendered frames and ``summary.json`` into the folder it names.
+Three processes besides this one: the vehicle, the world (the scene's noisy tracks and
+the simulated lens on Zenoh) and the daemon itself, ``cinepilot run``, unchanged, with the
+simulator's config (which allows it to arm, take off and switch to the guided mode). It
+flies the shot script, lands, and writes the flight log, the plots, rendered frames and
+``summary.json`` into the folder it names.
+
+The vehicle is the mock (``--autopilot ardupilot|px4``: MAVLink over UDP on 127.0.0.1) or
+the real firmware (``--autopilot ardupilot-sitl|px4-sitl``: ArduCopter SITL on TCP, PX4
+SITL with SIH on UDP, both on loopback), started from ``--firmware DIR`` or
+``$CINEPILOT_ARDUPILOT_SITL`` / ``$CINEPILOT_PX4_SITL`` (a folder with the firmware's
+``start.sh``). The people wait on their marks until the daemon's shot script starts
+("action"), so the shot is the same however long the firmware takes to get ready.
 """
 
 from __future__ import annotations
@@ -26,13 +33,25 @@ from typing import Any
 FAULTS = ("heartbeat_loss", "pilot_takeover", "disarm", "packet_loss", "target_stale",
           "bad_payloads", "lens_silence", "flood")  # fmt: skip
 _VEHICLE_FAULTS = {"heartbeat_loss", "pilot_takeover", "disarm", "packet_loss"}
+AUTOPILOTS = ("ardupilot", "px4", "ardupilot-sitl", "px4-sitl")
+FIRMWARE_ENV = {"ardupilot-sitl": "CINEPILOT_ARDUPILOT_SITL", "px4-sitl": "CINEPILOT_PX4_SITL"}
+_SCRIPT_STARTS = re.compile(r"^\[cinepilot\s+([-\d.]+)\] shot: script .* starts$")
+
+
+class SimError(RuntimeError):
+    """The simulated system could not be set up (firmware missing, no free instance)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=45.0, help="seconds of shot script")
     parser.add_argument("--out", type=Path, default=None, help="output folder")
     parser.add_argument("--backend", choices=("pymavlink", "mavsdk"), default=None)
-    parser.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None)
+    parser.add_argument("--autopilot", choices=AUTOPILOTS, default=None,
+                        help="the mock's flavour, or the real firmware (*-sitl)")  # fmt: skip
+    parser.add_argument("--firmware", type=Path, default=None,
+                        help="folder of the firmware's start.sh (with --autopilot *-sitl); "
+                        f"default ${FIRMWARE_ENV['ardupilot-sitl']} / "
+                        f"${FIRMWARE_ENV['px4-sitl']}")  # fmt: skip
     parser.add_argument("--baseline", action="store_true", help="fly the paper's baseline")
     parser.add_argument("--inject", action="append", default=[], metavar="FAULT@T",
                         help="inject a fault T s into the shot: " + ", ".join(FAULTS))  # fmt: skip
@@ -49,11 +68,14 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _sim_config_text(text: str, udp_port: int, zenoh_port: int, backend: str | None,
-                     autopilot: str | None) -> str:  # fmt: skip
-    """The sim config with this run's loopback ports (and backend/autopilot if given)."""
-    text = re.sub(r'(?m)^connection\s*=\s*"[^"]*"', f'connection = "udpin:127.0.0.1:{udp_port}"',
-                  text, count=1)  # fmt: skip
+def _sim_config_text(text: str, connection: str, zenoh_port: int, backend: str | None,
+                     autopilot: str | None, system_id: int | None = None) -> str:  # fmt: skip
+    """The sim config with this run's loopback links (and backend/autopilot if given)."""
+    text = re.sub(r'(?m)^connection\s*=\s*"[^"]*"', f'connection = "{connection}"', text,
+                  count=1)  # fmt: skip
+    if system_id is not None:
+        for key in ("target_system_id", "system_id"):
+            text = re.sub(rf"(?m)^{key}\s*=\s*\d+", f"{key} = {system_id}", text, count=1)
     text = re.sub(r"(?m)^listen\s*=\s*\[[^\]]*\]", f'listen = ["tcp/127.0.0.1:{zenoh_port}"]',
                   text, count=1)  # fmt: skip
     if backend:
@@ -79,47 +101,88 @@ def run(args: argparse.Namespace) -> int:
     from cinepilot.adapters.zenoh_session import free_tcp_port
     from cinepilot.config.loader import load_config
     from cinepilot.config.shipped import shipped_config_path
+    from sitl import firmware as fw
 
     faults = _parse_faults(args.inject)
+    real = args.autopilot in ("ardupilot-sitl", "px4-sitl")
+    flavour = args.autopilot.removesuffix("-sitl") if args.autopilot else None
+    if real and any(kind in _VEHICLE_FAULTS for kind, _ in faults):
+        raise SystemExit(f"cinepilot sim: --inject {', '.join(sorted(_VEHICLE_FAULTS))} are "
+                         "faults of the mock vehicle; the real firmware has none")  # fmt: skip
+    folder = None
+    if real:
+        try:
+            folder = fw.find_firmware(str(flavour), args.firmware)
+        except fw.FirmwareError as exc:
+            print(f"cinepilot sim: {exc}", file=sys.stderr)
+            return 2
     out = args.out or Path("cinepilot-runs") / f"sim-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     print(f"cinepilot sim: writing into {out}", flush=True)
     src = Path(args.config) if Path(args.config).exists() else shipped_config_path(args.config)
-    udp_port, zenoh_port = _free_udp_port(), free_tcp_port()
-    cfg_path = out / "sim-config.toml"
-    cfg_path.write_text(_sim_config_text(src.read_text(), udp_port, zenoh_port, args.backend,
-                                         args.autopilot))  # fmt: skip
-    config = load_config(cfg_path)
-    epoch = time.time()
-    py = sys.executable
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    setup_s = 12.0  # takeoff and engagement before the script runs
-    vehicle_cmd = [py, "-m", "sitl.run", "vehicle", "--flavour", config.vehicle.autopilot,
-                   "--gcs-port", str(udp_port)]  # fmt: skip
-    world_cmd = [py, "-m", "sitl.run", "world", "--zenoh-port", str(zenoh_port),
-                 "--epoch-s", repr(epoch), "--prefix", config.key_prefix(),
-                 "--seed", str(args.seed)]  # fmt: skip
-    for kind, at in faults:
-        target = vehicle_cmd if kind in _VEHICLE_FAULTS else world_cmd
-        target += ["--inject", f"{kind}@{at + setup_s}"]
-    daemon_cmd = [py, "-m", "cinepilot", "run", "-c", str(cfg_path), "--epoch-s", repr(epoch),
-                  "--duration-s", str(args.duration + setup_s), "--autostart", "--land-at-end",
-                  "--log-dir", str(out)]  # fmt: skip
-    if args.baseline:
-        daemon_cmd.append("--baseline")
+    zenoh_port = free_tcp_port()
+    firmware: fw.FirmwareProcess | None = None
     procs: list[subprocess.Popen[bytes]] = []
     logs = []
     try:
-        for name, cmd in (("vehicle", vehicle_cmd), ("daemon", daemon_cmd), ("world", world_cmd)):
+        if folder is not None:
+            print(f"cinepilot sim: starting the {flavour} firmware from {folder}", flush=True)
+            firmware = fw.start_firmware(str(flavour), folder, out / "firmware")
+            connection, system_id = firmware.connection, firmware.system_id
+            print(f"cinepilot sim: firmware pid {firmware.pid}, instance {firmware.instance}, "
+                  f"{connection}, log {firmware.log_path}", flush=True)  # fmt: skip
+        else:
+            udp_port = _free_udp_port()
+            connection, system_id = f"udpin:127.0.0.1:{udp_port}", None
+        cfg_path = out / "sim-config.toml"
+        cfg_path.write_text(_sim_config_text(src.read_text(), connection, zenoh_port,
+                                             args.backend, flavour, system_id))  # fmt: skip
+        config = load_config(cfg_path)
+        epoch = time.time()
+        py = sys.executable
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        world_cmd = [py, "-m", "sitl.run", "world", "--zenoh-port", str(zenoh_port),
+                     "--epoch-s", repr(epoch), "--prefix", config.key_prefix(),
+                     "--seed", str(args.seed), "--wait-for-action"]  # fmt: skip
+        vehicle_cmd = None
+        if firmware is None:
+            vehicle_cmd = [py, "-m", "sitl.run", "vehicle", "--flavour", config.vehicle.autopilot,
+                           "--gcs-port", str(udp_port), "--epoch-s", repr(epoch),
+                           "--wait-for-action"]  # fmt: skip
+        for kind, at in faults:
+            target = vehicle_cmd if kind in _VEHICLE_FAULTS else world_cmd
+            assert target is not None
+            target += ["--inject", f"{kind}@{at}"]
+        daemon_cmd = [py, "-m", "cinepilot", "run", "-c", str(cfg_path), "--epoch-s",
+                      repr(epoch), "--duration-s", str(args.duration), "--autostart",
+                      "--land-at-end", "--log-dir", str(out)]  # fmt: skip
+        if args.baseline:
+            daemon_cmd.append("--baseline")
+        named = [("daemon", daemon_cmd), ("world", world_cmd)]
+        if vehicle_cmd is not None:
+            named.insert(0, ("vehicle", vehicle_cmd))
+        actors: list[subprocess.Popen[bytes]] = []
+        daemon: subprocess.Popen[bytes] | None = None
+        for name, cmd in named:
             log = open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in finally
             logs.append(log)
-            procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env))
+            stdin = subprocess.PIPE if name != "daemon" else subprocess.DEVNULL
+            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                    stdin=stdin)  # fmt: skip
+            procs.append(proc)
+            if name == "daemon":
+                daemon = proc
+            else:
+                actors.append(proc)
+        assert daemon is not None
         if args.console:
             from cinepilot.tools.console import start_beside_sim
 
             procs.append(start_beside_sim(args.console, cfg_path, out, env, logs))
-        daemon = procs[1]
-        _follow(out / "daemon.log", daemon, args.duration + setup_s + 60.0)
+        # Setup (readiness, arming, takeoff) takes as long as the vehicle needs: bounded by
+        # the config's arming wait, then the script and the landing.
+        limit_s = config.vehicle.arming_wait_s + args.duration + 240.0
+        _follow(out / "daemon.log", daemon, limit_s, actors)
     finally:
         for p in procs:
             if p.poll() is None:
@@ -131,15 +194,36 @@ def run(args: argparse.Namespace) -> int:
                 p.kill()
         for log in logs:
             log.close()
-    summary = summarise(out, config, args.seed, faults, not args.no_frames, args.baseline)
+        if firmware is not None:
+            firmware.stop()
+    action = _action_time(out / "world.log")
+    summary = summarise(out, config, args.seed, faults, not args.no_frames, args.baseline, action)
+    summary["autopilot"] = args.autopilot or config.vehicle.autopilot
+    if firmware is not None:
+        summary["firmware"] = str(firmware.folder)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps({k: v for k, v in summary.items() if k != "sequences"}, indent=2))
     print(f"cinepilot sim: done; flight log, plots, frames and summary.json in {out}")
-    return 0 if procs[1].returncode == 0 else 1
+    return 0 if daemon.returncode == 0 else 1
 
 
-def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
-    """Echo the daemon's progress lines until it exits."""
+def _action_time(world_log: Path) -> float:
+    """When the world started the scene (the daemon's script start), from its log."""
+    if world_log.exists():
+        for line in world_log.read_text(errors="replace").splitlines():
+            m = re.match(r"^sitl world: action at ([-\d.]+) s$", line)
+            if m:
+                return float(m.group(1))
+    return math.inf
+
+
+def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
+            actors: list[subprocess.Popen[bytes]]) -> None:  # fmt: skip
+    """Echo the daemon's progress lines until it exits; tell the actors "action".
+
+    When the daemon's shot script starts, ``action T`` (the daemon's clock) goes to the
+    world and the mock vehicle: the people start walking and faults are timed from T.
+    """
     deadline = time.monotonic() + timeout_s
     pos = 0
     while True:
@@ -152,6 +236,13 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None
             for line in chunk.decode(errors="replace").splitlines():
                 if line.startswith("[cinepilot"):
                     print("  " + line, flush=True)
+                m = _SCRIPT_STARTS.match(line)
+                if m:
+                    for actor in actors:
+                        if actor.stdin is not None and actor.poll() is None:
+                            with contextlib.suppress(BrokenPipeError, OSError):
+                                actor.stdin.write(f"action {m.group(1)}\n".encode())
+                                actor.stdin.flush()
         if done:
             return
         if time.monotonic() > deadline:
@@ -163,11 +254,12 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> None
 
 
 def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]],
-              frames: bool, baseline: bool) -> dict[str, Any]:  # fmt: skip
+              frames: bool, baseline: bool, action_s: float = 0.0) -> dict[str, Any]:  # fmt: skip
     import numpy as np
 
     from cinepilot.evaluation.from_log import flight_from_log, read_contents
     from cinepilot.evaluation.metrics import sequence_metrics
+    from cinepilot.evaluation.motion import motion_metrics
     from cinepilot.recorder import channels as ch
     from sitl.scene import Scene
 
@@ -186,6 +278,7 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
     plans = [p for _, p in contents.channel(ch.PLAN)]
     solve_ms = [p["solve_time_s"] * 1e3 for p in plans if p.get("solve_time_s") is not None]
     scene = Scene(scenario="park", seed=seed)
+    scene.set_action(action_s)
     dmin = float("inf")
     for _t, vs in contents.channel(ch.VEHICLE_STATE):
         # What cinepilot flew: the guided mode (not the autopilot's own landing after it).
@@ -195,6 +288,18 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
         for truth in scene.truth(float(vs["stamp_s"])).values():
             dmin = min(dmin, float(np.linalg.norm(pos - truth.position_ned_m)))
     flight = flight_from_log(contents, config, scene, "baseline" if baseline else "cinempc")
+    safety = config.mpc_settings().safety
+    motion = motion_metrics(
+        contents.channel(ch.VEHICLE_STATE), contents.channel(ch.COMMANDS_SETPOINT), start,
+        stop, safety.max_acceleration_m_s2, (safety.altitude_m.low, safety.altitude_m.high),
+        safety.geofence_radius_m,
+    )  # fmt: skip
+    events = contents.channel(ch.EVENTS)
+    engaged_at = [
+        float(e["stamp_s"]) for _, e in events
+        if e.get("kind") == "engagement" and "-> engaged" in str(e.get("text"))
+    ]  # fmt: skip
+    holds = sum(1 for _, e in events if "no fresh plan" in str(e.get("text", "")))
     camera = config.camera_model()
     sequences = {}
     flown_s = (stop - start) if start is not None else 0.0
@@ -212,6 +317,13 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
         "solve_p99_ms": round(float(np.percentile(solve_ms, 99)), 2) if solve_ms else None,
         "solve_failures": sum(1 for p in plans if not p.get("success", True)),
         "min_target_distance_m": round(dmin, 3) if np.isfinite(dmin) else None,
+        # The daemon's clock: seconds from the run's start (the firmware's boot) to engaged.
+        "first_engaged_s": round(engaged_at[0], 2) if engaged_at else None,
+        "no_fresh_plan_holds": holds,
+        "accel_at_limit_fraction": motion.get("accel_at_limit_fraction"),
+        "accel_rms_m_s2": motion.get("accel_rms_m_s2"),
+        "jerk_rms_m_s3": motion.get("jerk_rms_m_s3"),
+        "vehicle": motion,
         "faults_injected": [f"{k}@{t}" for k, t in faults],
         "seed": seed,
         "flight_log": str(logs[-1]),

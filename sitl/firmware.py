@@ -1,0 +1,190 @@
+"""The real autopilot firmware as the simulator's vehicle: ArduCopter SITL and PX4 SITL (SIH).
+
+A firmware folder holds the firmware's own ``start.sh RUN_DIR [INSTANCE]`` (see
+``../shared/sitl/*/SOURCE.md`` for what those builds are and how they behave): it lays out
+``RUN_DIR``, starts the firmware in the background bound to 127.0.0.1 only and writes its
+pid to ``RUN_DIR/pid``. This module picks an instance whose loopback ports are free, says
+how to reach it, and stops it by that pid.
+
+Ports per instance ``i`` (from the firmware's start scripts):
+- ArduPilot: MAVLink on TCP 127.0.0.1:(5760 + 10 i) (SERIAL0), +2 and +3 (SERIAL1/2);
+  the system id stays 1.
+- PX4: sends the offboard/API link to UDP 127.0.0.1:(14540 + i) from 14580 + i, the
+  ground link from 18570 + i; its system id is i + 1.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+KINDS = ("ardupilot", "px4")
+ENV = {"ardupilot": "CINEPILOT_ARDUPILOT_SITL", "px4": "CINEPILOT_PX4_SITL"}
+_LOOPBACK = "127.0.0.1"
+
+
+class FirmwareError(RuntimeError):
+    """The firmware is not where it was looked for, or did not start."""
+
+
+def find_firmware(kind: str, path: Path | str | None = None) -> Path:
+    """The firmware folder for ``kind``: ``path``, else ``$CINEPILOT_<KIND>_SITL``.
+
+    Raises :class:`FirmwareError` naming the option and the environment variable.
+    """
+    if kind not in KINDS:
+        raise FirmwareError(f"firmware kind {kind!r}: choose one of {', '.join(KINDS)}")
+    where = path if path is not None else os.environ.get(ENV[kind])
+    if not where:
+        raise FirmwareError(
+            f"no {kind} firmware given: pass --firmware DIR or set ${ENV[kind]} to the folder "
+            f"that holds its start.sh (e.g. ../shared/sitl/{kind}; README 'Real firmware')"
+        )
+    folder = Path(where).expanduser().resolve()
+    if not (folder / "start.sh").is_file():
+        raise FirmwareError(
+            f"{kind} firmware: {folder} has no start.sh (from --firmware or ${ENV[kind]}); "
+            "point it at the folder with the firmware's start.sh"
+        )
+    return folder
+
+
+def _tcp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((_LOOPBACK, port))
+        except OSError:
+            return False
+    return True
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((_LOOPBACK, port))
+        except OSError:
+            return False
+    return True
+
+
+def ports(kind: str, instance: int) -> tuple[int, ...]:
+    """The loopback ports instance ``instance`` of ``kind`` uses (the first is MAVLink's)."""
+    if kind == "ardupilot":
+        base = 5760 + 10 * instance
+        return (base, base + 2, base + 3)
+    return (14540 + instance, 14580 + instance, 18570 + instance)
+
+
+def free_instance(kind: str, first: int = 1, last: int = 30) -> int:
+    """An instance number whose ports are all free on 127.0.0.1 (0 is left to users)."""
+    check = _tcp_free if kind == "ardupilot" else _udp_free
+    for instance in range(first, last + 1):
+        if all(check(p) for p in ports(kind, instance)):
+            return instance
+    raise FirmwareError(f"no free {kind} SITL instance in {first}..{last} on {_LOOPBACK}")
+
+
+@dataclass
+class FirmwareProcess:
+    """One running firmware instance; stop it with :meth:`stop` (idempotent)."""
+
+    kind: str
+    folder: Path
+    run_dir: Path
+    instance: int
+    pid: int
+
+    @property
+    def connection(self) -> str:
+        """The pymavlink connection string cinepilot uses to reach it."""
+        port = ports(self.kind, self.instance)[0]
+        if self.kind == "ardupilot":
+            return f"tcp:{_LOOPBACK}:{port}"
+        return f"udpin:{_LOOPBACK}:{port}"
+
+    @property
+    def system_id(self) -> int:
+        return 1 if self.kind == "ardupilot" else self.instance + 1
+
+    @property
+    def log_path(self) -> Path:
+        return self.run_dir / ("sitl.log" if self.kind == "ardupilot" else "px4.log")
+
+    def alive(self) -> bool:
+        try:
+            os.kill(self.pid, 0)
+        except OSError:
+            return False
+        return True
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """SIGTERM by pid, then SIGKILL after ``timeout_s``."""
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+            deadline = time.monotonic() + timeout_s
+            while self.alive() and time.monotonic() < deadline:
+                # The firmware is not our child (start.sh backgrounds it): poll its pid.
+                time.sleep(0.1)
+                with contextlib.suppress(ChildProcessError):
+                    os.waitpid(self.pid, os.WNOHANG)
+            if not self.alive():
+                return
+
+
+def start_firmware(kind: str, folder: Path, run_dir: Path, instance: int | None = None,
+                   timeout_s: float = 90.0) -> FirmwareProcess:  # fmt: skip
+    """Run the firmware's ``start.sh RUN_DIR INSTANCE``; its pid is read from RUN_DIR/pid."""
+    instance = free_instance(kind) if instance is None else instance
+    run_dir = run_dir.resolve()
+    done = subprocess.run(
+        ["bash", str(folder / "start.sh"), str(run_dir), str(instance)],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+        stdin=subprocess.DEVNULL,
+    )
+    pid_file = run_dir / "pid"
+    if done.returncode != 0 or not pid_file.is_file():
+        raise FirmwareError(
+            f"{kind} firmware did not start (exit {done.returncode}): "
+            f"{(done.stderr or done.stdout).strip()[-500:]}"
+        )
+    proc = FirmwareProcess(kind, folder, run_dir, instance, int(pid_file.read_text().strip()))
+    if kind == "ardupilot":
+        _wait_listening(proc, ports(kind, instance)[0], timeout_s)
+    if not proc.alive():
+        raise FirmwareError(f"{kind} firmware exited at start; see {proc.log_path}")
+    return proc
+
+
+def _wait_listening(proc: FirmwareProcess, port: int, timeout_s: float) -> None:
+    """Wait until ArduPilot's SERIAL0 accepts TCP connections (it listens ~0.1 s after start)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.alive():
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.settimeout(1.0)
+            if s.connect_ex((_LOOPBACK, port)) == 0:
+                return
+        time.sleep(0.1)  # polling a port that is not there yet: nothing to wait on
+    raise FirmwareError(f"{proc.kind} firmware: nothing listens on {_LOOPBACK}:{port}; "
+                        f"see {proc.log_path}")  # fmt: skip
+
+
+__all__ = [
+    "ENV",
+    "KINDS",
+    "FirmwareError",
+    "FirmwareProcess",
+    "find_firmware",
+    "free_instance",
+    "ports",
+    "start_firmware",
+]

@@ -1,0 +1,136 @@
+"""Flights against the real autopilot firmware: ArduCopter SITL and PX4 SITL (SIH).
+
+Each runs ``cinepilot sim --autopilot <kind>-sitl`` unattended on loopback: the firmware
+boots, cinepilot waits until it can arm (ArduPilot's EKF needs ~40 s), arms, takes off,
+engages, flies a shortened script and lands. They run whenever the firmware is there
+(``$CINEPILOT_ARDUPILOT_SITL`` / ``$CINEPILOT_PX4_SITL``, set by ``.ci/run`` to
+``../shared/sitl/*`` when those exist) and skip with the reason otherwise.
+
+What they assert is what the firmware showed wrong before: start-up by itself, the
+camera attitude read in the right frame (a servo mount's report is body-frame: read as
+the protocol says, the camera would roll with the airframe), the vehicle's own altitude
+and distance to the people within the limits, a clean landing, and a named vehicle when
+the configured system id is not the one heard.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cinepilot.evaluation.from_log import read_contents
+from cinepilot.recorder import channels as ch
+from sitl import firmware as fw
+
+SCRIPT_S = 20.0  # seq. 2 and the start of seq. 3: engagement, a transition, the landing
+
+
+def firmware_or_skip(kind: str) -> Path:
+    try:
+        return fw.find_firmware(kind)
+    except fw.FirmwareError as exc:
+        pytest.skip(f"real {kind} firmware not available: {exc}")
+
+
+def fly(kind: str, out: Path) -> dict:  # type: ignore[type-arg]
+    folder = firmware_or_skip(kind)
+    cmd = [sys.executable, "-m", "cinepilot", "sim", "--autopilot", f"{kind}-sitl",
+           "--firmware", str(folder), "--duration", str(SCRIPT_S), "--out", str(out),
+           "--no-frames"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=540, check=False)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert "error" not in summary, summary
+    return summary  # type: ignore[no-any-return]
+
+
+def check_flight(summary: dict, out: Path) -> None:  # type: ignore[type-arg]
+    # Started by itself and flew the script engaged (the firmware's own takeoff and
+    # landing are outside the script's window).
+    assert summary["first_engaged_s"] is not None
+    assert summary["engaged_fraction"] >= 0.9
+    assert summary["setpoints_sent"] > 10 * SCRIPT_S
+    assert summary["gimbal_commands_sent"] > 10 * SCRIPT_S
+    vehicle = summary["vehicle"]
+    # The vehicle's own altitude and distance, not only the setpoints': floor 1 m - 0.25.
+    assert vehicle["below_floor_m"] <= 0.25
+    assert vehicle["outside_geofence_m"] == 0.0
+    assert summary["min_target_distance_m"] >= 2.0
+    contents = read_contents(Path(summary["flight_log"]))
+    events = [e for _, e in contents.channel(ch.EVENTS)]
+    texts = [f"{e.get('kind')}: {e.get('text')}" for e in events]
+    assert any("ready to arm" in t for t in texts), texts
+    assert any(t.startswith("land: ") and "ACCEPTED" in t for t in texts), texts
+    assert not any(t.startswith("link: ") for t in texts), texts  # the vehicle is the one
+    # The camera is level: its roll is the gimbal's, not the airframe's.
+    states = [s for _, s in contents.channel(ch.VEHICLE_STATE)
+              if s.get("mode") == "guided" and s.get("camera_rpy_rad")]  # fmt: skip
+    assert len(states) > 50
+    cam_roll = np.array([s["camera_rpy_rad"][0] for s in states])
+    vehicle_roll = np.array([s["attitude_rpy_rad"][0] for s in states])
+    assert float(np.sqrt(np.mean(cam_roll**2))) < 0.05
+    assert float(np.max(np.abs(vehicle_roll))) > float(np.max(np.abs(cam_roll)))
+    # Every command that left was finite (the link refuses others before the wire).
+    for _, sp in contents.channel(ch.COMMANDS_SETPOINT):
+        assert np.all(np.isfinite(sp["position_ned_m"] + sp["velocity_ned_m_s"]))
+
+
+@pytest.mark.timeout(600)
+def test_ardupilot_firmware_flies_the_script_unattended(tmp_path: Path) -> None:
+    summary = fly("ardupilot", tmp_path / "ardupilot")
+    check_flight(summary, tmp_path)
+    contents = read_contents(Path(summary["flight_log"]))
+    texts = [str(e.get("text")) for _, e in contents.channel(ch.EVENTS)]
+    # It said what it waited for while the EKF came up, and armed only after.
+    assert any("waiting" in t and "EKF" in t for t in texts), texts
+
+
+@pytest.mark.timeout(600)
+def test_px4_firmware_flies_the_script_unattended(tmp_path: Path) -> None:
+    summary = fly("px4", tmp_path / "px4")
+    check_flight(summary, tmp_path)
+
+
+@pytest.mark.timeout(120)
+def test_px4_firmware_heard_under_another_system_id_is_named(tmp_path: Path) -> None:
+    folder = firmware_or_skip("px4")
+    instance = fw.free_instance("px4", first=3)
+    proc = fw.start_firmware("px4", folder, tmp_path / "px4", instance)
+    try:
+        from cinepilot.adapters.vehicle import LinkSettings, identity_problem, open_vehicle_link
+
+        async def body() -> str | None:
+            settings = LinkSettings(connection=proc.connection, flavour="px4", target_system=1)
+            link = open_vehicle_link("pymavlink", settings)
+            await link.start()
+            try:
+                t = await link.wait_for(lambda t: identity_problem(t, settings) is not None, 30)
+                return identity_problem(t, settings)
+            finally:
+                await link.close()
+
+        problem = asyncio.run(body())
+        assert problem is not None
+        assert f"system {proc.system_id} component 1 (PX4" in problem
+        assert f"target_system_id = {proc.system_id}" in problem
+    finally:
+        proc.stop()
+    assert not proc.alive()
+
+
+def test_missing_firmware_is_a_clear_error(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k not in fw.ENV.values()}
+    cmd = [sys.executable, "-m", "cinepilot", "sim", "--autopilot", "px4-sitl", "--out",
+           str(tmp_path)]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env, check=False)
+    assert done.returncode == 2
+    assert "--firmware" in done.stderr and "CINEPILOT_PX4_SITL" in done.stderr
+    with pytest.raises(fw.FirmwareError, match=r"no start\.sh"):
+        fw.find_firmware("ardupilot", tmp_path)
