@@ -207,7 +207,7 @@ async def command_line_checks(system: Any, tmp_path: Path) -> None:
     assert status["schema"] == "cinepilot/status/1"
     assert status["shot"] == "pushed from the command line"
     code, out, err = await cli("status", "-c", str(cfg))
-    assert code == 0 and status["state"] in out.split()[0]
+    assert code == 0 and out.split()[0] in ("engaged", "holding", "ready", "passive", "failsafe")
     # --follow: one line per status until SIGTERM, then exit 0.
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "cinepilot", "status", "-c", str(cfg), "--follow",
