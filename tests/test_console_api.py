@@ -143,6 +143,18 @@ async def api_checks(system: Any, link: GroundLink, http: aiohttp.ClientSession,
     assert system.daemon.script.name == GOOD_SHOT["name"]
     assert link.script.name == GOOD_SHOT["name"]  # the console follows what the daemon took
 
+    # A console whose config knows a target the drone's does not: its validator passes
+    # the shot, the daemon refuses it, and the console says so with the daemon's reasons.
+    stale = parse_config(ground_config_text(system) + '\n[[targets]]\nid = "dog"\n')
+    dog_shot = {"name": "the dog", "sequences": [
+        {"name": "dog", "targets": {"dog": {"presets": ["long"]}}}]}  # fmt: skip
+    async with GroundLink(stale) as other:
+        assert not await other.validate(dog_shot)
+        verdict = await other.push_shot(dog_shot, 10.0)
+    assert verdict.source == "daemon" and not verdict.accepted
+    assert any("dog" in f"{i.path} {i.value} {i.message}" for i in verdict.issues), verdict
+    assert system.daemon.script.name == GOOD_SHOT["name"]
+
     # Not a table at all.
     async with http.post(f"{base}/api/shot", data=b"[1, 2") as r:
         assert r.status == 400
