@@ -159,18 +159,42 @@ def test_infeasible_bounds_give_a_typed_failure_and_a_safe_fallback(mpc):
     ref = constant_reference(mpc.horizon, step)
     good = mpc.solve(start_state(), ref, 0.0)
     assert isinstance(good, Plan)
-    # A target 1 m away with 4 m required and little thrust: no plan can satisfy it.
-    safety = replace(SafetyLimits(), min_target_distance_m=4.0, max_acceleration_m_s2=0.2)
-    tight = CineMpc(MpcSettings(safety=safety, max_iterations=50), CAMERA)
+    # The camera looks down and may only look up, with a gimbal too slow to get there
+    # within the horizon: no plan can satisfy it. (A state outside the altitude, speed,
+    # geofence or distance limits is not infeasible: the plan recovers, see below.)
+    safety = replace(
+        SafetyLimits(), gimbal_pitch_rad=Bounds(0.45, 0.5), max_gimbal_rate_rad_s=0.05
+    )
+    tight = CineMpc(MpcSettings(safety=safety, max_iterations=50, rescue_solver=None), CAMERA)
     x = start_state()
-    near = x[model.P] + np.array([1.0, 0.0, 0.0])
-    bad = constant_reference(5, StepReference(targets=(TargetReference("man", near),)))
-    result = tight.solve(x, bad, 0.1, warm_start=good)
+    result = tight.solve(x, ref, 0.1, warm_start=good)
     assert isinstance(result, SolveFailure)
     assert result.reason in (FailureReason.NOT_CONVERGED, FailureReason.TIMEOUT)
     assert result.fallback.kind == "previous"
     assert np.all(np.isfinite(result.fallback.states))
     assert np.all(np.abs(result.fallback.inputs[:, model.ACC]) <= 0.2 + 1e-9 + 3.0)
+
+
+def test_a_state_outside_the_limits_recovers_at_full_authority(mpc):
+    # The vehicle lags its setpoints: it sank below the floor while descending, overshot
+    # the speed limit and a target walked into the minimum distance. Each limit is
+    # unreachable at the first steps; the plan comes back as fast as it can.
+    safety = mpc.settings.safety
+    x = start_state()
+    x[2] = -(safety.altitude_m.low - 0.4)  # 0.4 m below the floor
+    x[model.V] = [5.2, 0.0, 1.0]  # above the speed limit, and sinking
+    near = x[model.P] + np.array([1.5, 1.0, 0.0])  # inside the 2 m minimum distance
+    step = StepReference(targets=(TargetReference("man", near),))
+    result = mpc.solve(x, constant_reference(mpc.horizon, step), 0.0)
+    assert isinstance(result, Plan), getattr(result, "message", "")
+    altitude = -result.states[:, 2]
+    speed = np.linalg.norm(result.states[:, model.V], axis=1)
+    distance = np.linalg.norm(result.states[:, model.P] - near, axis=1)
+    assert altitude[-1] >= safety.altitude_m.low - 1e-3
+    assert speed[-1] <= safety.max_speed_m_s + 1e-3
+    assert distance[-1] >= safety.min_target_distance_m - 1e-3
+    # Full authority upwards from the first step on.
+    assert result.inputs[0, 2] == pytest.approx(-safety.max_acceleration_m_s2, abs=1e-3)
 
 
 def test_zero_time_budget_flies_the_rest_of_the_previous_plan(mpc):

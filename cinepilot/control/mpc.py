@@ -635,12 +635,19 @@ class CineMpc:
 
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
         alt = s.safety.altitude_m
-        lbw[self._down_index] = home[2] - alt.high
-        ubw[self._down_index] = home[2] - alt.low
+        lo_down, hi_down = self._recoverable_down(x0, home[2] - alt.high, home[2] - alt.low)
+        lbw[self._down_index] = lo_down
+        ubw[self._down_index] = hi_down
         lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        speed_sq = self._recoverable_speed_sq(x0)
+        fence_sq = self._recoverable_fence_sq(x0, home)
+        dist_sq = self._recoverable_distance_sq(x0, reference)
         for k, row in enumerate(self._target_rows):
             free = ~used[k]
+            lbg[row : row + s.max_targets] = np.minimum(lbg[row : row + s.max_targets], dist_sq[k])
             lbg[row : row + s.max_targets][free] = -math.inf
+            ubg[row + s.max_targets] = speed_sq[k]
+            ubg[row + s.max_targets + 1] = fence_sq[k]
         guess = warm_start
         if (guess is None or guess.kind == "hold") and self._last_iterate is not None:
             guess = self._last_iterate
@@ -756,6 +763,88 @@ class CineMpc:
             stats=stats,
             kind="mpc",
         )
+
+    # A state already outside a limit (the vehicle lags its setpoints: it sinks below the
+    # altitude floor the plan keeps, overshoots the speed limit) makes the stage-k limits
+    # unreachable for the first steps, and every solve infeasible until the autopilot
+    # happens to bring it back: failures, fallbacks, a hold at the wrong place. Instead,
+    # each stage's limit is relaxed to what is reachable from x0 at full authority (plus
+    # a little), so the plan returns inside as fast as the vehicle can and the limit holds
+    # again from the first stage that can meet it. Within the limits nothing changes, and
+    # the independent clamp still holds the configured limits on every setpoint.
+    _RECOVERY_MARGIN_M = 0.05
+
+    def _recoverable_down(
+        self, x0: FloatArray, low: float, high: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Per-stage bounds on the down position (k = 1..N): [low, high], widened where
+        the best climb (or descent) from x0 cannot get there by step k."""
+        s = self.settings
+        a, dt, vmax = s.safety.max_acceleration_m_s2, s.dt_s, s.safety.max_speed_m_s
+        n = self.horizon
+        lo = np.full(n, low)
+        hi = np.full(n, high)
+        for sign, bound in ((-1.0, hi), (1.0, lo)):
+            # sign -1: climbing as hard as allowed (down decreasing) towards the floor.
+            z, v = float(x0[2]), float(x0[5])
+            for k in range(n):
+                acc = sign * a
+                v_next = v + acc * dt
+                if abs(v_next) > vmax and np.sign(v_next) == sign:
+                    v_next = sign * vmax  # the speed limit caps the climb
+                    acc = (v_next - v) / dt
+                z = z + v * dt + 0.5 * acc * dt * dt
+                v = v_next
+                if sign < 0 and z > bound[k]:
+                    bound[k] = z + self._RECOVERY_MARGIN_M
+                elif sign > 0 and z < bound[k]:
+                    bound[k] = z - self._RECOVERY_MARGIN_M
+        return lo, hi
+
+    def _recoverable_speed_sq(self, x0: FloatArray) -> FloatArray:
+        """Per-stage bound on the squared speed: the limit, or the slowest speed braking
+        from x0 reaches by step k where x0 is faster than the limit."""
+        s = self.settings
+        a, dt, vmax = s.safety.max_acceleration_m_s2, s.dt_s, s.safety.max_speed_m_s
+        speed = float(np.linalg.norm(x0[model.V]))
+        k = np.arange(1, self.horizon + 1)
+        reachable = speed - a * dt * k + self._RECOVERY_MARGIN_M
+        return np.asarray(np.maximum(vmax, reachable) ** 2, dtype=float)
+
+    def _escape_m(self) -> FloatArray:
+        """How far full acceleration can move the vehicle off its coasting path by step k
+        (k = 1..N), metres, less the recovery margin."""
+        s = self.settings
+        t = s.dt_s * np.arange(1, self.horizon + 1)
+        return np.asarray(
+            0.5 * s.safety.max_acceleration_m_s2 * t * t - self._RECOVERY_MARGIN_M, dtype=float
+        )
+
+    def _recoverable_fence_sq(self, x0: FloatArray, home: FloatArray) -> FloatArray:
+        """Per-stage bound on the squared horizontal distance from home: the geofence, or
+        the closest the vehicle can get back by step k where it is (or will be) outside."""
+        s = self.settings
+        t = s.dt_s * np.arange(1, self.horizon + 1)
+        coast = x0[0:2] + np.outer(t, x0[3:5]) - home[0:2]
+        reach = np.linalg.norm(coast, axis=1) - self._escape_m()
+        radius = s.safety.geofence_radius_m
+        return np.asarray(np.maximum(radius, reach) ** 2, dtype=float)
+
+    def _recoverable_distance_sq(self, x0: FloatArray, reference: HorizonReference) -> FloatArray:
+        """Per-stage, per-slot bound on the squared distance to each target: the minimum
+        distance, or the farthest the vehicle can get from the target's predicted position
+        by step k where that is less (a target that walked into the margin)."""
+        s = self.settings
+        dmin = s.safety.min_target_distance_m
+        out = np.full((self.horizon, s.max_targets), dmin * dmin)
+        escape = self._escape_m()
+        for k, step in enumerate(reference.steps):
+            coast = x0[model.P] + (k + 1) * s.dt_s * x0[model.V]
+            for i, tr in enumerate(step.targets[: s.max_targets]):
+                reach = float(np.linalg.norm(coast - tr.position_ned_m)) + escape[k]
+                if reach < dmin:
+                    out[k, i] = max(reach, 0.0) ** 2
+        return out
 
     def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.horizon

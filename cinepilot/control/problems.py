@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ from cinepilot.control.references import (
     StepReference,
     TargetReference,
 )
+from cinepilot.control.settings import Bounds, LensLimits, MpcSettings, SafetyLimits
 from cinepilot.core.geometry import FloatArray
 
 #: Environment variable naming the file the solver process appends hard problems to.
@@ -48,6 +49,9 @@ class RecordedProblem:
     state: FloatArray
     reference: HorizonReference
     warm_start: Plan | None
+    #: The limits the daemon solved it under (its plan margins included), None: defaults.
+    safety: SafetyLimits | None = None
+    lens: LensLimits | None = None
 
     @property
     def horizon(self) -> int:
@@ -159,6 +163,13 @@ def _plan_from_json(d: dict[str, Any] | None) -> Plan | None:
     )
 
 
+def _limits_from_json(cls: type[Any], d: dict[str, Any] | None) -> Any:
+    if d is None:
+        return None
+    fields = {k: Bounds(**v) if isinstance(v, dict) else float(v) for k, v in d.items()}
+    return cls(**fields)
+
+
 def problem_to_json(p: RecordedProblem) -> dict[str, Any]:
     return {
         "label": p.label,
@@ -166,6 +177,8 @@ def problem_to_json(p: RecordedProblem) -> dict[str, Any]:
         "state": [float(v) for v in p.state],
         "reference": _reference_to_json(p.reference),
         "warm_start": _plan_to_json(p.warm_start),
+        "safety": None if p.safety is None else asdict(p.safety),
+        "lens": None if p.lens is None else asdict(p.lens),
     }
 
 
@@ -176,6 +189,8 @@ def problem_from_json(d: dict[str, Any]) -> RecordedProblem:
         state=np.array(d["state"], dtype=float),
         reference=_reference_from_json(d["reference"]),
         warm_start=_plan_from_json(d["warm_start"]),
+        safety=_limits_from_json(SafetyLimits, d.get("safety")),
+        lens=_limits_from_json(LensLimits, d.get("lens")),
     )
 
 
@@ -202,17 +217,20 @@ def shipped_hard_problems(horizon: int) -> list[RecordedProblem]:
 class ProblemRecorder:
     """Appends the hard problems a solver process meets to a JSON-lines file."""
 
-    def __init__(self, path: Path, slow_ms: float = DEFAULT_SLOW_MS) -> None:
+    def __init__(
+        self, path: Path, slow_ms: float = DEFAULT_SLOW_MS, settings: MpcSettings | None = None
+    ) -> None:
         self.path = path
         self.slow_ms = slow_ms
+        self.settings = settings
 
     @classmethod
-    def from_environment(cls) -> ProblemRecorder | None:
+    def from_environment(cls, settings: MpcSettings | None = None) -> ProblemRecorder | None:
         path = os.environ.get(RECORD_ENV)
         if not path:
             return None
         slow = float(os.environ.get("CINEPILOT_RECORD_SLOW_MS", DEFAULT_SLOW_MS))
-        return cls(Path(path), slow)
+        return cls(Path(path), slow, settings)
 
     def observe(
         self,
@@ -222,18 +240,29 @@ class ProblemRecorder:
         warm_start: Plan | None,
         result: Plan | SolveFailure,
     ) -> None:
-        ms = result.stats.solve_time_s * 1e3 if result.stats is not None else 0.0
+        st = result.stats
+        ms = st.solve_time_s * 1e3 if st is not None else 0.0
+        how = f"{st.solver} {st.iterations} it {st.status}" if st is not None else "no stats"
         if isinstance(result, SolveFailure):
-            label = f"failed {result.reason.value} ({ms:.1f} ms)"
+            label = f"failed {result.reason.value} ({ms:.1f} ms, {how})"
         elif warm_start is None:
-            label = f"cold ({ms:.1f} ms)"
+            label = f"cold ({ms:.1f} ms, {how})"
         elif ms > self.slow_ms:
-            label = f"slow {ms:.1f} ms"
+            label = f"slow {ms:.1f} ms ({how})"
         else:
             return
         if not np.all(np.isfinite(state)):
             return
         x = np.asarray(state, dtype=float)
-        problem = RecordedProblem(label, now_s, x, reference, warm_start)
+        s = self.settings
+        problem = RecordedProblem(
+            label,
+            now_s,
+            x,
+            reference,
+            warm_start,
+            None if s is None else s.safety,
+            None if s is None else s.lens,
+        )
         with open(self.path, "a") as f:
             f.write(json.dumps(problem_to_json(problem)) + "\n")

@@ -89,7 +89,7 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
     conn.send(("ready", mpc.code_status))
     from cinepilot.control.problems import ProblemRecorder
 
-    recorder = ProblemRecorder.from_environment()
+    recorder = ProblemRecorder.from_environment(spec.settings)
     while True:
         try:
             req = conn.recv()

@@ -25,7 +25,7 @@ import numpy as np
 if TYPE_CHECKING:
     from cinepilot.control.plan import Plan
     from cinepilot.control.references import HorizonReference
-    from cinepilot.control.settings import MpcSettings
+    from cinepilot.control.settings import LensLimits, MpcSettings, SafetyLimits
 
 HORIZONS = (5, 20)
 #: (solver, variant) of every run, side by side on the same problems. "interpreted":
@@ -66,6 +66,9 @@ class Problem:
     recorded: bool = False
     warm_start: Plan | None = None
     label: str = ""
+    #: The limits the daemon solved a recorded problem under (None: the bench's).
+    safety: SafetyLimits | None = None
+    lens: LensLimits | None = None
 
 
 def hard_problems(horizon: int) -> list[Problem]:
@@ -74,7 +77,7 @@ def hard_problems(horizon: int) -> list[Problem]:
     from cinepilot.control.problems import shipped_hard_problems
 
     return [
-        Problem(p.now_s, p.state, p.reference, True, p.warm_start, p.label)
+        Problem(p.now_s, p.state, p.reference, True, p.warm_start, p.label, p.safety, p.lens)
         for p in shipped_hard_problems(horizon)
     ]
 
@@ -274,14 +277,29 @@ def run_solver(
     # As in the daemon: compiled variants compile the rescue too.
     compiled = variant != "interpreted"
     mpc = CineMpc(settings, CameraModel(), compile_rescue=compiled)
+    # Recorded problems are solved under the daemon's limits (bounds only: same code).
+    under: dict[tuple[object, object], CineMpc] = {}
+
+    def solver_for(pr: Problem) -> CineMpc:
+        key = (pr.safety, pr.lens)
+        if key == (None, None):
+            return mpc
+        if key not in under:
+            limits = replace(
+                settings, safety=pr.safety or settings.safety, lens=pr.lens or settings.lens
+            )
+            under[key] = CineMpc(limits, CameraModel(), compile_rescue=compiled)
+        return under[key]
+
     times, iters, hard_times = [], [], []
     ok = rescued = 0
     seeded = [pr for pr in problems if not pr.recorded]
     plan = None
     for i, pr in enumerate(problems):
         if pr.recorded:
-            mpc.forget()
-            result = mpc.solve(pr.state, pr.reference, pr.now_s, pr.warm_start)
+            solver_mpc = solver_for(pr)
+            solver_mpc.forget()
+            result = solver_mpc.solve(pr.state, pr.reference, pr.now_s, pr.warm_start)
         else:
             if i == len(seeded) // 2:
                 mpc.forget()
