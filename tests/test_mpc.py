@@ -162,9 +162,7 @@ def test_infeasible_bounds_give_a_typed_failure_and_a_safe_fallback(mpc):
     # The camera looks down and may only look up, with a gimbal too slow to get there
     # within the horizon: no plan can satisfy it. (A state outside the altitude, speed,
     # geofence or distance limits is not infeasible: the plan recovers, see below.)
-    safety = replace(
-        SafetyLimits(), gimbal_pitch_rad=Bounds(0.45, 0.5), max_gimbal_rate_rad_s=0.05
-    )
+    safety = replace(SafetyLimits(), gimbal_pitch_rad=Bounds(0.45, 0.5), max_gimbal_rate_rad_s=0.05)
     tight = CineMpc(MpcSettings(safety=safety, max_iterations=50, rescue_solver=None), CAMERA)
     x = start_state()
     result = tight.solve(x, ref, 0.1, warm_start=good)
