@@ -165,26 +165,31 @@ def start_firmware(kind: str, folder: Path, run_dir: Path, instance: int | None 
     return proc
 
 
+def _listening(port: int) -> bool | None:
+    """Whether something listens on TCP 127.0.0.1:``port`` (None: cannot tell here).
+
+    Read from /proc/net/tcp rather than by connecting: ArduPilot's SERIAL0 serves one
+    client, and a probe connection that it accepted and lost can leave it not listening.
+    """
+    try:
+        table = Path("/proc/net/tcp").read_text()
+    except OSError:
+        return None
+    want = f"0100007F:{port:04X}"
+    for line in table.splitlines()[1:]:
+        fields = line.split()
+        if len(fields) > 3 and fields[1] == want and fields[3] == "0A":  # 0A: LISTEN
+            return True
+    return False
+
+
 def _wait_listening(proc: FirmwareProcess, port: int, timeout_s: float) -> None:
-    """Wait until ArduPilot's SERIAL0 accepts TCP connections (it listens ~0.1 s after start)."""
+    """Wait until ArduPilot's SERIAL0 listens on TCP (~0.1 s after it starts)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and proc.alive():
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            s.settimeout(1.0)
-            if s.connect_ex((_LOOPBACK, port)) == 0:
-                return
+        state = _listening(port)
+        if state is None or state:
+            return  # no /proc to look in: the link's own connection attempt will say
         time.sleep(0.1)  # polling a port that is not there yet: nothing to wait on
     raise FirmwareError(f"{proc.kind} firmware: nothing listens on {_LOOPBACK}:{port}; "
                         f"see {proc.log_path}")  # fmt: skip
-
-
-__all__ = [
-    "ENV",
-    "KINDS",
-    "FirmwareError",
-    "FirmwareProcess",
-    "find_firmware",
-    "free_instance",
-    "ports",
-    "start_firmware",
-]

@@ -794,12 +794,25 @@ class MockVehicle:
             return
         name = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode()
         name = name.split("\0", 1)[0]
+        # The firmware's defaults (ArduCopter 4.7, PX4 1.16) for what cinepilot reads.
+        floats: dict[str, float]
         if self.config.flavour is Flavour.ARDUPILOT:
             values = {"MNT1_TYPE": 1}
             ptype = mav.MAV_PARAM_TYPE_INT8
+            floats = {"WPNAV_ACCEL": 250.0, "WPNAV_ACCEL_Z": 100.0, "WPNAV_SPEED": 1000.0,
+                      "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0}  # fmt: skip
         else:
             values = {"MNT_MODE_OUT": 0, "MNT_DO_STAB": 0, "MNT_MODE_IN": 4}
             ptype = mav.MAV_PARAM_TYPE_INT32
+            floats = {"MPC_ACC_HOR": 3.0, "MPC_ACC_UP_MAX": 4.0, "MPC_XY_VEL_MAX": 12.0,
+                      "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5}  # fmt: skip
+        if name in floats:
+            count = len(values) + len(floats)
+            self._enc[AUTOPILOT_COMPID].param_value_send(
+                name.encode(), floats[name], mav.MAV_PARAM_TYPE_REAL32, count,
+                len(values) + list(floats).index(name),
+            )  # fmt: skip
+            return
         if name not in values:
             return  # both autopilots stay silent about a parameter they do not have
         value = float(values[name])

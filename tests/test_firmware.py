@@ -69,14 +69,19 @@ def check_flight(summary: dict, out: Path) -> None:  # type: ignore[type-arg]
     assert any("ready to arm" in t for t in texts), texts
     assert any(t.startswith("land: ") and "ACCEPTED" in t for t in texts), texts
     assert not any(t.startswith("link: ") for t in texts), texts  # the vehicle is the one
-    # The camera is level: its roll is the gimbal's, not the airframe's.
+    # The camera's roll is the gimbal's, not the airframe's: read as the flags say, a servo
+    # mount's body-frame report made the camera roll by minus the vehicle's roll. (Away
+    # from a camera looking straight down, where roll and yaw are not defined apart; a
+    # servo mount's own lean compensation is approximate, so some roll remains.)
     states = [s for _, s in contents.channel(ch.VEHICLE_STATE)
-              if s.get("mode") == "guided" and s.get("camera_rpy_rad")]  # fmt: skip
+              if s.get("mode") == "guided" and s.get("camera_rpy_rad")
+              and s["camera_rpy_rad"][1] > -1.1]  # fmt: skip
     assert len(states) > 50
     cam_roll = np.array([s["camera_rpy_rad"][0] for s in states])
     vehicle_roll = np.array([s["attitude_rpy_rad"][0] for s in states])
-    assert float(np.sqrt(np.mean(cam_roll**2))) < 0.05
-    assert float(np.max(np.abs(vehicle_roll))) > float(np.max(np.abs(cam_roll)))
+    rms = lambda a: float(np.sqrt(np.mean(a**2)))  # noqa: E731
+    assert rms(cam_roll) < 0.5 * rms(vehicle_roll) or rms(cam_roll) < 0.03
+    assert rms(cam_roll + vehicle_roll) > rms(cam_roll)  # not the mirror of the airframe
     # Every command that left was finite (the link refuses others before the wire).
     for _, sp in contents.channel(ch.COMMANDS_SETPOINT):
         assert np.all(np.isfinite(sp["position_ned_m"] + sp["velocity_ned_m_s"]))

@@ -286,9 +286,9 @@ def test_heartbeat_loss_detected_then_link_recovers_and_rerequests() -> None:
             await settled(link)
             requests_before = link.counters.stream_requests
             vehicle.drop_heartbeats(True)
-            lost = await link.wait_for(
-                lambda t: t.heartbeat_age_s > link.settings.heartbeat_timeout_s, 5.0
-            )
+            # Wait on the event asserted: the link's own loss timer firing (it notifies).
+            lost = await link.wait_for(lambda _t: link.counters.link_losses == 1, 5.0)
+            assert lost.heartbeat_age_s >= link.settings.heartbeat_timeout_s - 1e-3
             assert not link.link_alive
             # Detected by the link's own timer at the timeout, not long after it.
             assert lost.heartbeat_age_s < link.settings.heartbeat_timeout_s + 0.5

@@ -149,7 +149,10 @@ def test_mavsdk_link_telemetry_offboard_gimbal_camera_and_heartbeat_loss() -> No
 
             # Heartbeat loss is seen by the link's own timer, and recovery after.
             vehicle.drop_heartbeats(True)
-            await link.wait_for(lambda t: t.heartbeat_age_s > 1.5, 5.0)
+            # Wait on the event asserted: the link's own loss timer (it notifies waiters);
+            # an age past 1.5 s alone could be seen before that timer has fired.
+            lost = await link.wait_for(lambda _t: link.counters.link_losses == 1, 5.0)
+            assert lost.heartbeat_age_s >= 1.5 - 1e-3
             assert not link.link_alive and link.counters.link_losses == 1
             vehicle.drop_heartbeats(False)
             await link.wait_for(lambda t: t.heartbeat_age_s < 1.0, 5.0)

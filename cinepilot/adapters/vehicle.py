@@ -629,6 +629,54 @@ def arming_readiness(
     return ArmingReadiness(True, "")
 
 
+#: The guided/offboard controller's own limits, per autopilot: (parameter, scale to SI,
+#: what it limits). ArduPilot shapes GUIDED position targets with these (kinematic
+#: shaping: a faster plan is followed late); PX4 limits its offboard position control.
+GUIDED_LIMIT_PARAMETERS: dict[AutopilotFlavour, tuple[tuple[str, float, str], ...]] = {
+    AutopilotFlavour.ARDUPILOT: (
+        ("WPNAV_ACCEL", 0.01, "horizontal_acceleration"),
+        ("WPNAV_ACCEL_Z", 0.01, "vertical_acceleration"),
+        ("WPNAV_SPEED", 0.01, "horizontal_speed"),
+        ("WPNAV_SPEED_UP", 0.01, "climb_rate"),
+        ("WPNAV_SPEED_DN", 0.01, "descent_rate"),
+    ),
+    AutopilotFlavour.PX4: (
+        ("MPC_ACC_HOR", 1.0, "horizontal_acceleration"),
+        ("MPC_ACC_UP_MAX", 1.0, "vertical_acceleration"),
+        ("MPC_XY_VEL_MAX", 1.0, "horizontal_speed"),
+        ("MPC_Z_VEL_MAX_UP", 1.0, "climb_rate"),
+        ("MPC_Z_VEL_MAX_DN", 1.0, "descent_rate"),
+    ),
+}
+
+
+def limits_beyond_vehicle(
+    planned: dict[str, float], vehicle: dict[str, float], names: dict[str, str]
+) -> list[str]:
+    """What the plan may ask for beyond what the vehicle's controller will do.
+
+    ``planned`` and ``vehicle`` map a limit (``horizontal_acceleration``, ...) to SI
+    values; ``names`` maps a limit to the autopilot parameter it was read from. One line
+    per excess, naming the config key to lower and the parameter to raise.
+    """
+    keys = {
+        "horizontal_acceleration": "safety.max_acceleration_m_s2",
+        "vertical_acceleration": "safety.max_vertical_acceleration_m_s2",
+        "horizontal_speed": "safety.max_speed_m_s",
+        "climb_rate": "safety.max_climb_rate_m_s",
+        "descent_rate": "safety.max_descent_rate_m_s",
+    }
+    out = []
+    for limit, value in planned.items():
+        have = vehicle.get(limit)
+        if have is not None and value > have * 1.001:
+            out.append(
+                f"{keys[limit]} = {value:g} but the autopilot's {names[limit]} allows "
+                f"{have:g}: the vehicle will follow late; lower it or raise {names[limit]}"
+            )
+    return out
+
+
 def identity_problem(
     t: VehicleTelemetry, settings: LinkSettings, linger_s: float = 5.0
 ) -> str | None:
@@ -1030,6 +1078,11 @@ class VehicleLink(abc.ABC):
     async def land(self) -> CommandResult:
         """Switch to the autopilot's land mode (lands where it is)."""
 
+    async def read_parameter(self, name: str, timeout_s: float | None = None) -> float:
+        """One autopilot parameter's value; backends that cannot read them raise
+        :class:`BackendUnavailableError`."""
+        raise BackendUnavailableError(f"parameter {name}: this backend cannot read parameters")
+
     def _bump(self, name: str, by: int = 1) -> None:
         """Add ``by`` to the counter ``name`` (see :class:`LinkCounters`)."""
         self._counts[name] += by
@@ -1073,6 +1126,7 @@ def open_vehicle_link(
 
 __all__ = [
     "BACKENDS",
+    "GUIDED_LIMIT_PARAMETERS",
     "ArmingReadiness",
     "AttitudeEuler",
     "AutopilotFlavour",
@@ -1114,6 +1168,7 @@ __all__ = [
     "compose_body_mount",
     "decode_flight_mode",
     "identity_problem",
+    "limits_beyond_vehicle",
     "load_signing_key",
     "open_vehicle_link",
 ]

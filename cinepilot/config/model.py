@@ -441,6 +441,16 @@ class SafetyConfig(Section):
     """Highest altitude above home, metres (120 m is the usual legal limit)."""
     geofence_radius_m: PositiveReal = Field(default=_SAFETY.geofence_radius_m, le=5000.0)
     """Farthest horizontal distance from home, metres."""
+    max_vertical_acceleration_m_s2: PositiveReal | None = Field(default=None, le=20.0)
+    """Largest vertical acceleration, m/s^2 (default: max_acceleration_m_s2). Keep it within
+    the autopilot's own guided limit (ArduPilot WPNAV_ACCEL_Z, PX4 MPC_ACC_UP_MAX): the
+    daemon says at start when the config asks for more than the vehicle will do."""
+    max_climb_rate_m_s: PositiveReal | None = Field(default=None, le=30.0)
+    """Fastest climb, m/s (default: max_speed_m_s; ArduPilot WPNAV_SPEED_UP, PX4
+    MPC_Z_VEL_MAX_UP)."""
+    max_descent_rate_m_s: PositiveReal | None = Field(default=None, le=30.0)
+    """Fastest descent, m/s (default: max_speed_m_s; ArduPilot WPNAV_SPEED_DN, PX4
+    MPC_Z_VEL_MAX_DN)."""
 
     @field_validator("gimbal_pitch_max_rad")
     @classmethod
@@ -476,6 +486,9 @@ class SafetyConfig(Section):
             min_target_distance_m=self.min_target_distance_m,
             altitude_m=Bounds(self.altitude_floor_m, self.altitude_ceiling_m),
             geofence_radius_m=self.geofence_radius_m,
+            max_vertical_acceleration_m_s2=self.max_vertical_acceleration_m_s2,
+            max_climb_rate_m_s=self.max_climb_rate_m_s,
+            max_descent_rate_m_s=self.max_descent_rate_m_s,
         )
 
 

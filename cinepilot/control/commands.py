@@ -64,11 +64,18 @@ def _smoothstep(a: float) -> float:
 class PlanFollower:
     """Samples the current plan, blending in a new plan over ``blend_s`` seconds."""
 
-    def __init__(self, blend_s: float = 0.3, derivative_step_s: float = 0.05) -> None:
-        if blend_s < 0.0 or derivative_step_s <= 0.0:
-            raise ValueError("blend_s must be >= 0 and derivative_step_s > 0")
+    def __init__(
+        self, blend_s: float = 0.3, derivative_step_s: float = 0.05, accel_window_s: float = 0.0
+    ) -> None:
+        if blend_s < 0.0 or derivative_step_s <= 0.0 or accel_window_s < 0.0:
+            raise ValueError("blend_s and accel_window_s must be >= 0 and derivative_step_s > 0")
         self.blend_s = blend_s
         self.derivative_step_s = derivative_step_s
+        #: The acceleration feed-forward is the mean of the plan's over this window around
+        #: the sample time (the centred difference of the planned velocity): the plan holds
+        #: each acceleration for a whole step, and a vehicle that is sent those steps tilts
+        #: in steps. 0: the plan's own piecewise-constant acceleration.
+        self.accel_window_s = accel_window_s
         self._plan: Plan | None = None
         self._previous: Plan | None = None
         self._blend_start_s = -math.inf
@@ -106,6 +113,12 @@ class PlanFollower:
         x, u = self.sample(t_s)
         x_next, _ = self.sample(t_s + self.derivative_step_s)
         h = self.derivative_step_s
+        acceleration = u[model.ACC].copy()
+        if self.accel_window_s > 0.0:
+            w = self.accel_window_s
+            before, _ = self.sample(t_s - 0.5 * w)
+            after, _ = self.sample(t_s + 0.5 * w)
+            acceleration = (after[model.V] - before[model.V]) / w
         _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
         _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
         yaw_rate = float(wrap_angle(yaw_n - yaw)) / h
@@ -113,7 +126,7 @@ class PlanFollower:
             stamp_s=t_s,
             position_ned_m=x[model.P].copy(),
             velocity_ned_m_s=x[model.V].copy(),
-            acceleration_ned_m_s2=u[model.ACC].copy(),
+            acceleration_ned_m_s2=acceleration,
             yaw_rad=yaw,
             yaw_rate_rad_s=yaw_rate,
         )

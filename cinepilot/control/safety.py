@@ -114,20 +114,26 @@ def clamp_vehicle_setpoint(
         stop_along(np.array([0.0, 0.0, 1.0]))
         reasons.append("altitude")
     decel = BRAKING_SHARE * limits.max_acceleration_m_s2
+    decel_z = BRAKING_SHARE * limits.acceleration_box_m_s2[2]
     horizontal = p[0:2] - home[0:2]
     r = float(np.linalg.norm(horizontal))
     if r > 1e-6:
         outward = np.array([horizontal[0] / r, horizontal[1] / r, 0.0])
         if _braking_cap(v, outward, limits.geofence_radius_m - r, decel):
             reasons.append("geofence_braking")
-    climb = _braking_cap(v, np.array([0.0, 0.0, -1.0]), p[2] - down_low, decel)
-    sink = _braking_cap(v, np.array([0.0, 0.0, 1.0]), down_high - p[2], decel)
+    climb = _braking_cap(v, np.array([0.0, 0.0, -1.0]), p[2] - down_low, decel_z)
+    sink = _braking_cap(v, np.array([0.0, 0.0, 1.0]), down_high - p[2], decel_z)
     if climb or sink:
         reasons.append("altitude_braking")
     v, cut_v = _clip_norm(v, limits.max_speed_m_s)
     if cut_v:
         reasons.append("speed")
-    clipped = np.clip(a, -limits.max_acceleration_m_s2, limits.max_acceleration_m_s2)
+    up_max, down_max = limits.vertical_speed_m_s
+    if not -up_max <= v[2] <= down_max:
+        v[2] = min(max(v[2], -up_max), down_max)
+        reasons.append("vertical_speed")
+    box = np.array(limits.acceleration_box_m_s2)
+    clipped = np.clip(a, -box, box)
     if not np.array_equal(clipped, a):
         reasons.append("acceleration")
     a = clipped

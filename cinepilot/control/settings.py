@@ -64,6 +64,26 @@ class SafetyLimits:
     min_target_distance_m: float = 2.0
     altitude_m: Bounds = field(default_factory=lambda: Bounds(1.0, 30.0))
     geofence_radius_m: float = 60.0
+    #: Vertical limits, where the autopilot's guided controller has tighter ones than the
+    #: horizontal (ArduPilot: WPNAV_ACCEL_Z 1 m/s^2, WPNAV_SPEED_UP 2.5, _DN 1.5 m/s). None:
+    #: the horizontal limits above.
+    max_vertical_acceleration_m_s2: float | None = None
+    max_climb_rate_m_s: float | None = None
+    max_descent_rate_m_s: float | None = None
+
+    @property
+    def acceleration_box_m_s2(self) -> tuple[float, float, float]:
+        """Per-axis acceleration bound (north, east, down)."""
+        a = self.max_acceleration_m_s2
+        z = self.max_vertical_acceleration_m_s2
+        return (a, a, a if z is None else min(a, z))
+
+    @property
+    def vertical_speed_m_s(self) -> tuple[float, float]:
+        """(climb, descent) speed bounds, m/s, both positive."""
+        v = self.max_speed_m_s
+        up, down = self.max_climb_rate_m_s, self.max_descent_rate_m_s
+        return (v if up is None else min(v, up), v if down is None else min(v, down))
 
 
 @dataclass(frozen=True)

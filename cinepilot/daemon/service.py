@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from cinepilot.adapters.vehicle import (
+    GUIDED_LIMIT_PARAMETERS,
     ArmingReadiness,
     FlightMode,
     LinkSettings,
@@ -38,6 +39,7 @@ from cinepilot.adapters.vehicle import (
     VehicleLinkError,
     arming_readiness,
     identity_problem,
+    limits_beyond_vehicle,
     open_vehicle_link,
 )
 from cinepilot.adapters.zenoh_bus import (
@@ -145,7 +147,7 @@ class Daemon:
         self.camera = config.camera_model()
         self.script = config.shot_script()
         self.tracker = TargetTracker(config.to_tracker_settings())
-        self.follower = PlanFollower(blend_s=self.settings.dt_s)
+        self.follower = PlanFollower(blend_s=self.settings.dt_s, accel_window_s=self.settings.dt_s)
         self.stop_event = asyncio.Event()
         self.decision = Decision(Engagement.PASSIVE, "starting")
         self.counters: Counter[str] = Counter()
@@ -161,6 +163,8 @@ class Daemon:
         self.left_guided_s = -math.inf
         self.gimbal_controlled = False
         self._autostart_failed = False
+        #: The autopilot's own guided-control limits, SI, once read (``limits`` events).
+        self.vehicle_limits: dict[str, float] = {}
         self._identity_said: str | None = None
         self.last_plan_result: Plan | SolveFailure | None = None
         self.targets_fresh = False
@@ -225,6 +229,7 @@ class Daemon:
                 self.foxglove = FoxgloveOutput(self)
                 self.foxglove.start()
                 self._spawn(self.foxglove.run())
+            self._spawn(self._check_vehicle_limits())
             if self.options.autostart:
                 self._spawn(self._autostart())
             if self.options.duration_s is not None:
@@ -860,6 +865,44 @@ class Daemon:
                 return False
             await asyncio.sleep(0.05)
         return True
+
+    async def _check_vehicle_limits(self) -> None:
+        """Once the autopilot is heard: are the plan's limits within its own controller's?
+
+        ArduPilot shapes GUIDED targets with its WPNAV limits and PX4 limits offboard
+        control with its MPC ones; a plan faster than those is followed late, which is what
+        rocked the vehicle on the firmware. Said as an event with the keys to change.
+        """
+        link = self.link
+        if link is None:
+            return
+        await self._wait(lambda: link.link_alive, math.inf)
+        s = self.settings.safety
+        climb, descent = s.vertical_speed_m_s
+        planned = {
+            "horizontal_acceleration": s.max_acceleration_m_s2,
+            "vertical_acceleration": s.acceleration_box_m_s2[2],
+            "horizontal_speed": s.max_speed_m_s,
+            "climb_rate": climb,
+            "descent_rate": descent,
+        }
+        vehicle: dict[str, float] = {}
+        names: dict[str, str] = {}
+        for name, scale, limit in GUIDED_LIMIT_PARAMETERS[link.settings.autopilot]:
+            try:
+                value = await link.read_parameter(name)
+            except VehicleLinkError as exc:
+                self.event("limits", f"autopilot limits not checked: {exc}")
+                return
+            if math.isfinite(value) and value > 0.0:
+                vehicle[limit], names[limit] = value * scale, name
+        self.vehicle_limits = vehicle
+        problems = limits_beyond_vehicle(planned, vehicle, names)
+        for line in problems:
+            self.event("limits", line)
+        if not problems:
+            self.event("limits", "the plan's limits are within the autopilot's own: "
+                       + ", ".join(f"{names[k]} {v:g}" for k, v in vehicle.items()))  # fmt: skip
 
     async def _retry(self, what: str, call: Callable[[], Awaitable[Any]], tries: int = 20) -> bool:
         for _ in range(tries):
