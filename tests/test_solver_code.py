@@ -125,6 +125,20 @@ def test_bench_rows_name_their_variant_and_one_default_per_horizon():
         assert {"solver", "horizon", "p50_ms", "p99_ms", "max_ms", "success_rate",
                 "mean_iterations"} <= set(r)  # fmt: skip
     assert set(result["speedup_vs_ipopt"]) == {"5"}  # type: ignore[arg-type]
+    # The recorded hard problems of cinepilot sim are part of every run.
+    shipped = len(bench.hard_problems(5))
+    assert shipped >= 20
+    assert all(r["hard_problems"] == shipped and r["solves"] == 6 + shipped for r in runs)
+
+
+def test_shipped_hard_problems_cover_both_bench_horizons():
+    from cinepilot.control.problems import shipped_hard_problems
+
+    for n in (5, 20):
+        problems = shipped_hard_problems(n)
+        assert problems and all(p.horizon == n for p in problems)
+        assert any(p.warm_start is None for p in problems)  # an engagement
+        assert all(p.safety is not None for p in problems)  # the daemon's limits
 
 
 def test_rti_residuals_describe_the_nlps_objective():

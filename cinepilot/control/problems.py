@@ -7,15 +7,18 @@ records the hard ones (failed, slow, or with no previous plan: an engagement) wh
 
     CINEPILOT_RECORD_PROBLEMS=/tmp/hard.jsonl cinepilot sim
 
-and ``cinepilot/control/data/hard_problems.json`` ships a selection of them, which
-``cinepilot bench`` adds to its seeded closed loop so that its tail is the daemon's.
+and ``cinepilot/control/data/hard_problems.json.gz`` ships a selection of them (made by
+``python -m cinepilot.control.problems OUT RECORDING...``), which ``cinepilot bench``
+adds to its seeded closed loop so that its tail is the daemon's.
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
+import sys
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -38,7 +41,7 @@ from cinepilot.core.geometry import FloatArray
 RECORD_ENV = "CINEPILOT_RECORD_PROBLEMS"
 #: A solve slower than this (ms) is recorded (override: CINEPILOT_RECORD_SLOW_MS).
 DEFAULT_SLOW_MS = 15.0
-HARD_PROBLEMS_FILE = "hard_problems.json"
+HARD_PROBLEMS_FILE = "hard_problems.json.gz"
 
 
 @dataclass(frozen=True)
@@ -163,10 +166,16 @@ def _plan_from_json(d: dict[str, Any] | None) -> Plan | None:
     )
 
 
+def _limit_value(v: Any) -> Any:
+    if isinstance(v, dict):
+        return Bounds(float(v["low"]), float(v["high"]))
+    return None if v is None else float(v)
+
+
 def _limits_from_json(cls: type[Any], d: dict[str, Any] | None) -> Any:
     if d is None:
         return None
-    fields = {k: Bounds(**v) if isinstance(v, dict) else float(v) for k, v in d.items()}
+    fields = {k: _limit_value(v) for k, v in d.items()}
     return cls(**fields)
 
 
@@ -195,8 +204,8 @@ def problem_from_json(d: dict[str, Any]) -> RecordedProblem:
 
 
 def read_problems(path: Path) -> list[RecordedProblem]:
-    """Problems from a JSON-lines recording or a JSON list (the shipped file)."""
-    text = path.read_text()
+    """Problems from a JSON-lines recording or a JSON list (the shipped file, gzipped)."""
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
     if text.lstrip().startswith("["):
         return [problem_from_json(d) for d in json.loads(text)]
     return [problem_from_json(json.loads(line)) for line in text.splitlines() if line.strip()]
@@ -209,7 +218,7 @@ def shipped_hard_problems(horizon: int) -> list[RecordedProblem]:
         return []
     return [
         problem_from_json(d)
-        for d in json.loads(data.read_text())
+        for d in json.loads(gzip.decompress(data.read_bytes()).decode())
         if len(d["reference"]["steps"]) == horizon
     ]
 
@@ -266,3 +275,32 @@ class ProblemRecorder:
         )
         with open(self.path, "a") as f:
             f.write(json.dumps(problem_to_json(problem)) + "\n")
+
+
+def _rounded(value: Any) -> Any:
+    # Seven significant digits: the problems stay the same to well within the solver's
+    # tolerance, and the file a tenth of the size.
+    if isinstance(value, float):
+        return float(f"{value:.7g}")
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    return value
+
+
+def write_shipped(out: Path, recordings: list[Path]) -> int:
+    """Write the problems of ``recordings`` (JSON lines) as one gzipped JSON list."""
+    items: list[dict[str, Any]] = []
+    for path in recordings:
+        items += [_rounded(problem_to_json(p)) for p in read_problems(path)]
+    out.write_bytes(gzip.compress(json.dumps(items, separators=(",", ":")).encode(), 9))
+    return len(items)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        print("usage: python -m cinepilot.control.problems OUT.json.gz RECORDING.jsonl...")
+        sys.exit(2)
+    n = write_shipped(Path(sys.argv[1]), [Path(a) for a in sys.argv[2:]])
+    print(f"{n} problems in {sys.argv[1]}")
