@@ -102,6 +102,10 @@ class DaemonOptions:
     echo_events: bool = True
 
 
+#: Seconds between two ``progress`` events (script time, sequence, state, last solve).
+PROGRESS_PERIOD_S = 2.0
+
+
 class DaemonError(RuntimeError):
     """The service could not start (config, link or bus)."""
 
@@ -836,12 +840,28 @@ class Daemon:
                 self.event("link", problem)
         return problem
 
+    def _progress(self, st: dict[str, Any]) -> str:
+        """One compact line: script time, sequence, engagement state, last solve time."""
+        script_t = st["script_time_s"]
+        seq = (
+            "-" if script_t is None else self.script.sequences[self.script.index_at(script_t)].name
+        )
+        last = st["solve"]["last_ms"]
+        return (f"t={'-' if script_t is None else f'{script_t:.1f}'} s seq={seq} "
+                f"state={st['state']} solve={'-' if last is None else f'{last:.0f}'} ms "
+                f"failures={st['solve']['failures']}")  # fmt: skip
+
     async def _status_loop(self) -> None:
         period = 1.0 / self.options.status_hz
         watchdog = self.notifier.watchdog_interval_s()
+        progress_at = -math.inf
         while True:
             await asyncio.sleep(min(period, watchdog) if watchdog else period)
             st = self.status()
+            # A progress line every PROGRESS_PERIOD_S (cinepilot sim shows it while flying).
+            if st["stamp_s"] - progress_at >= PROGRESS_PERIOD_S:
+                progress_at = st["stamp_s"]
+                self.event("progress", self._progress(st))
             if self.bus is not None:
                 self.bus.publish_status(st)
             self.log(ch.STATUS, {"stamp_s": st["stamp_s"], "engaged": st["engaged"],

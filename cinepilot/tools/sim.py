@@ -203,6 +203,9 @@ def run(args: argparse.Namespace) -> int:
         summary["firmware"] = str(firmware.folder)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps({k: v for k, v in summary.items() if k != "sequences"}, indent=2))
+    from cinepilot.tools.terminal import sequence_table
+
+    print(sequence_table(summary.get("sequences", {})))
     print(f"cinepilot sim: done; flight log, plots, frames and summary.json in {out}")
     return 0 if daemon.returncode == 0 else 1
 
@@ -224,6 +227,9 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
     When the daemon's shot script starts, ``action T`` (the daemon's clock) goes to the
     world and the mock vehicle: the people start walking and faults are timed from T.
     """
+    from cinepilot.tools.terminal import ProgressEcho
+
+    echo = ProgressEcho()
     deadline = time.monotonic() + timeout_s
     pos = 0
     while True:
@@ -235,7 +241,7 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
                 pos += len(chunk)
             for line in chunk.decode(errors="replace").splitlines():
                 if line.startswith("[cinepilot"):
-                    print("  " + line, flush=True)
+                    echo.line(line)
                 m = _SCRIPT_STARTS.match(line)
                 if m:
                     for actor in actors:
@@ -244,8 +250,10 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
                                 actor.stdin.write(f"action {m.group(1)}\n".encode())
                                 actor.stdin.flush()
         if done:
+            echo.close()
             return
         if time.monotonic() > deadline:
+            echo.close()
             proc.send_signal(signal.SIGTERM)
             return
         # Wait on the daemon's exit, waking every half second to echo its progress.
