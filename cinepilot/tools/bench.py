@@ -249,6 +249,9 @@ def variant_settings(solver: str, variant: str, horizon: int) -> MpcSettings:
         time_budget_s=5.0,
         solver=solver,  # type: ignore[arg-type]
         rescue_solver=d.rescue_solver if solver != d.rescue_solver else None,
+        # fatrop's limit is where it hands over to the rescue; Ipopt alone gets the
+        # iterations it needs (150, the limit both had before the rescue existed).
+        max_iterations=d.max_iterations if solver == d.solver else max(d.max_iterations, 150),
         compiled=variant != "interpreted",
         mode="rti" if variant == "rti" else "full",
     )
