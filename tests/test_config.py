@@ -137,7 +137,7 @@ def test_real_vehicle_examples(name: str, autopilot: str) -> None:
     start = lines.index("[safety]")
     end = next(i for i in range(start + 1, len(lines)) if lines[i].startswith("["))
     keys = [i for i in range(start + 1, end) if re.match(r"^[a-z0-9_]+ = ", lines[i])]
-    assert len(keys) == 10
+    assert len(keys) == 13
     for i in keys:
         prev = lines[i - 1]
         above_is_comment = prev.startswith("#") or re.match(r"^[a-z0-9_]+ = ", prev) is not None

@@ -282,7 +282,8 @@ def check_config_usable(config: CinepilotConfig) -> None:
     assert s.gimbal_pitch_min_rad < s.gimbal_pitch_max_rad
     assert s.min_target_distance_m < s.geofence_radius_m
     for value in s.model_dump().values():
-        assert math.isfinite(value)
+        # Optional limits (the vertical ones) default to the horizontal ones: None.
+        assert value is None or math.isfinite(value)
     assert settings_.dt_s > 0.0 and settings_.horizon >= 1
     ids = [t.id for t in config.targets]
     assert len(ids) == len(set(ids))

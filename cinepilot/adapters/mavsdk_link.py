@@ -40,16 +40,19 @@ from cinepilot.adapters.vehicle import (
     CommandParamsError,
     CommandResult,
     CommandTimeoutError,
+    EkfStatus,
     GeoPoint,
     GimbalAttitude,
     GimbalManagerStatus,
     GimbalReportFrame,
     GlobalPosition,
+    HeardComponent,
     LandedState,
     LinkClosedError,
     LinkSettings,
     LocalPositionNed,
     SigningNotSupportedError,
+    SysStatus,
     VehicleLink,
     VehicleLinkError,
     check_gimbal_command,
@@ -57,6 +60,7 @@ from cinepilot.adapters.vehicle import (
     check_setpoint,
     decode_flight_mode,
     gimbal_attitude_from_status,
+    is_prearm_text,
     require_finite,
     wrap_pi,
 )
@@ -111,6 +115,7 @@ class MavsdkLink(VehicleLink):
         self._watchdog: asyncio.TimerHandle | None = None
         self._alive = False
         self._gimbal_id = 0
+        self._heard: dict[tuple[int, int], HeardComponent] = {}
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self, autopilot_timeout_s: float = 10.0) -> None:
@@ -173,6 +178,10 @@ class MavsdkLink(VehicleLink):
                 direct.subscribe_message("GIMBAL_DEVICE_ATTITUDE_STATUS"),
                 self._on_gimbal_device,
             ),
+            # Arming readiness, read the way the pymavlink backend reads it.
+            ("sys-status", direct.subscribe_message("SYS_STATUS"), self._on_sys_status),
+            ("ekf", direct.subscribe_message("EKF_STATUS_REPORT"), self._on_ekf_status),
+            ("statustext", direct.subscribe_message("STATUSTEXT"), self._on_status_text),
         ]
         for name, stream, apply in follow:
             self._spawn(self._follow(stream, apply), name)
@@ -226,6 +235,14 @@ class MavsdkLink(VehicleLink):
                 await request(rate)
             except MavsdkError:
                 continue  # the default rate then; telemetry still flows
+        # SYS_STATUS and (ArduPilot) EKF_STATUS_REPORT say whether the vehicle can arm;
+        # ArduPilot sends nothing it was not asked for.
+        for msgid in (1.0, 193.0):  # SYS_STATUS, EKF_STATUS_REPORT
+            self._bump("stream_requests")
+            try:
+                await self.command(511, (msgid, 1e6 / slow, 0.0, 0.0, 0.0, 0.0, 0.0))
+            except VehicleLinkError:
+                continue  # PX4 has no EKF_STATUS_REPORT
         # The gimbal's attitude is not a telemetry-plugin stream: ask for it like the
         # pymavlink backend does, from the autopilot, else from the gimbal device.
         interval_us = 1e6 / fast
@@ -248,9 +265,46 @@ class MavsdkLink(VehicleLink):
 
     # ----------------------------------------------------------------- telemetry
 
+    def _on_sys_status(self, msg: Any, now: float) -> None:
+        if msg.system_id != self.settings.target_system:
+            return
+        f = json.loads(msg.fields_json)
+        self._set(
+            sys_status=SysStatus(
+                received_s=now,
+                present=int(f.get("onboard_control_sensors_present", 0)),
+                enabled=int(f.get("onboard_control_sensors_enabled", 0)),
+                health=int(f.get("onboard_control_sensors_health", 0)),
+            )
+        )
+
+    def _on_ekf_status(self, msg: Any, now: float) -> None:
+        if msg.system_id == self.settings.target_system:
+            flags = int(json.loads(msg.fields_json).get("flags", 0))
+            self._set(ekf=EkfStatus(received_s=now, flags=flags))
+
+    def _on_status_text(self, msg: Any, now: float) -> None:
+        if msg.system_id != self.settings.target_system:
+            return
+        raw = json.loads(msg.fields_json).get("text", "")
+        text = raw if isinstance(raw, str) else "".join(chr(int(c)) for c in raw if int(c))
+        text = text.split("\0", 1)[0]
+        self._set(last_status_text=text)
+        if is_prearm_text(text):
+            self._set(prearm_text=text)
+
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         s = self.settings
         self._bump("messages_received")
+        fields_all = json.loads(msg.fields_json)
+        key = (int(msg.system_id), int(msg.component_id))
+        known = self._heard.get(key)
+        self._heard[key] = HeardComponent(
+            key[0], key[1], int(fields_all.get("type", 0)), int(fields_all.get("autopilot", 0)),
+            now,
+        )  # fmt: skip
+        if known is None or now - known.last_s >= 1.0:
+            self._set(heard=tuple(self._heard.values()))
         if msg.system_id != s.target_system:
             return
         if msg.component_id not in self._t.components:
