@@ -20,7 +20,11 @@ def seq3(tmp_path_factory):
 
 
 def test_seq3_cinempc_beats_the_baseline_on_focus(tmp_path, capsys):
-    assert main(["evaluate", "--sequences", "3", "--json", "--out", str(tmp_path)]) == 0
+    # Issue 5's targets are the paper's protocol: the sequence flown on its own. (Flown
+    # after seq. 1-2 of paper.toml, the camera arrives 30 m from the man and the focus
+    # ring, at 5 m/s, is seconds late: see issue 11.)
+    args = ["evaluate", "--sequences", "3", "--each-alone", "--json", "--out", str(tmp_path)]
+    assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
     seq = result["sequences"]["seq3"]
     cine, base = seq["cinempc"], seq["baseline"]
@@ -47,8 +51,10 @@ def test_seq3_cinempc_beats_the_baseline_on_focus(tmp_path, capsys):
 
 def test_offline_flights_are_repeatable():
     config = load_config(shipped_config_path("paper"))
-    a = fly(config, "cinempc", 30.0, 33.0, seed=4)
-    b = fly(config, "cinempc", 30.0, 33.0, seed=4)
+    # The measured solve latency (the default) differs from run to run; with a fixed
+    # latency and a budget no solve reaches, everything else is seeded.
+    a = fly(config, "cinempc", 30.0, 33.0, seed=4, latency_s=0.02, time_budget_s=10.0)
+    b = fly(config, "cinempc", 30.0, 33.0, seed=4, latency_s=0.02, time_budget_s=10.0)
     assert len(a.ticks) == len(b.ticks) > 5
     for ta, tb in zip(a.ticks, b.ticks, strict=True):
         assert np.array_equal(ta.camera_ned_m, tb.camera_ned_m)
@@ -70,3 +76,15 @@ def test_sequences_are_found_by_name():
     assert (start, end) == (60.0, 75.0)
     with pytest.raises(KeyError):
         find_sequence(config, 9)
+
+
+def test_evaluate_flies_the_whole_script_in_one_flight_by_default(tmp_path, capsys):
+    args = ["evaluate", "-c", "sim", "--sequences", "5", "--json", "--no-frames",
+            "--out", str(tmp_path)]  # fmt: skip
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    # sim.toml's script: seq. 2, 3 and 5, 15 s each, flown from the take-off hover.
+    assert result["flown"] == {"each_alone": False, "t_start_s": 0.0, "t_end_s": 45.0}
+    assert set(result["sequences"]) == {"seq5"}
+    assert set(result["sequences"]["seq5"]) == {"cinempc", "baseline"}
+    assert result["sequences"]["seq5"]["cinempc"]["solve_failures"] == 0

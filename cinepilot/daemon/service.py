@@ -52,25 +52,21 @@ from cinepilot.adapters.zenoh_bus import (
 from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
-from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
+from cinepilot.control.commands import GimbalCommand, LensSetpoint, VehicleSetpoint
 from cinepilot.control.fallback import hold_plan
 from cinepilot.control.mpc import PinnedLens
 from cinepilot.control.plan import Plan, SolveFailure
-from cinepilot.control.safety import (
-    clamp_gimbal_command,
-    clamp_lens_setpoint,
-    clamp_vehicle_setpoint,
-)
 from cinepilot.control.solver_process import SolverProcess, SolverProcessError
 from cinepilot.core import model
-from cinepilot.core.geometry import FloatArray, camera_rotation, camera_rpy
+from cinepilot.core.geometry import FloatArray, camera_rpy
+from cinepilot.daemon.controller import PlanMargins, TickController, state_vector
 from cinepilot.daemon.engagement import Decision, Engagement, EngagementInputs, decide
 from cinepilot.daemon.sdnotify import SdNotifier
 from cinepilot.estimation.tracker import TargetTracker
 from cinepilot.messages.lens import LensCommand, LensState, MessageError, parse_lens_state
 from cinepilot.recorder import channels as ch
 from cinepilot.recorder.mcap_log import FlightRecorder
-from cinepilot.shots.references import horizon_reference
+from cinepilot.shots.script import ShotScript
 
 
 @dataclass(frozen=True)
@@ -92,12 +88,11 @@ class DaemonOptions:
     state_max_age_s: float = 0.5
     lens_max_age_s: float = 1.0
     px4_takeover_lockout_s: float = 5.0
-    distance_margin_m: float = 0.5
-    #: How long the vehicle takes to follow a setpoint: near the geofence, the plan keeps
-    #: the distance it covers in that time at full speed on top of the margin above.
-    vehicle_lag_s: float = 0.3
-    #: The plan stays this far inside the altitude band: the vehicle lags its setpoints.
-    altitude_margin_m: float = 0.5
+    # The plan's margins inside the limits (cinepilot.daemon.controller.PlanMargins says
+    # what each is for); the offline evaluation flies PlanMargins' defaults too.
+    distance_margin_m: float = PlanMargins.distance_margin_m
+    vehicle_lag_s: float = PlanMargins.vehicle_lag_s
+    altitude_margin_m: float = PlanMargins.altitude_margin_m
     #: Print events on stdout (the service's journal); always in the flight log.
     echo_events: bool = True
 
@@ -117,12 +112,6 @@ def _within(bounds: Any, value: float, relative_tolerance: float) -> bool:
     return bool(low <= value <= high)
 
 
-def _inset(bounds: Any, margin: float) -> Any:
-    """``bounds`` shrunk by ``margin`` at each end (never past their middle)."""
-    margin = min(margin, 0.25 * (bounds.high - bounds.low))
-    return replace(bounds, low=bounds.low + margin, high=bounds.high - margin)
-
-
 def _f(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
@@ -132,31 +121,24 @@ class Daemon:
         self.config = config
         self.options = options
         self.settings = config.mpc_settings()
-        # The plan keeps a margin inside the minimum target distance and the geofence: the
-        # vehicle tracks its setpoints with a lag and the targets are estimates. The clamp
-        # before every send keeps the limits themselves.
-        safety = self.settings.safety
-        self.fence_margin_m = options.distance_margin_m + options.vehicle_lag_s * (
-            safety.max_speed_m_s
-        )
-        self.mpc_settings = replace(
-            self.settings,
-            safety=replace(
-                safety,
-                min_target_distance_m=safety.min_target_distance_m + options.distance_margin_m,
-                geofence_radius_m=max(safety.geofence_radius_m - self.fence_margin_m, 1.0),
-                altitude_m=_inset(safety.altitude_m, options.altitude_margin_m),
-            ),
-        )
         self.camera = config.camera_model()
-        self.script = config.shot_script()
         self.tracker = TargetTracker(config.to_tracker_settings())
-        self.follower = PlanFollower(blend_s=self.settings.dt_s, accel_window_s=self.settings.dt_s)
+        # The tick, the plan following and the clamp, shared with the offline evaluation.
+        # The plan keeps margins inside the limits (the vehicle lags its setpoints, the
+        # targets are estimates); the clamp before every send keeps the limits themselves.
+        margins = PlanMargins(options.distance_margin_m, options.vehicle_lag_s,
+                              options.altitude_margin_m)  # fmt: skip
+        self.controller = TickController(
+            self.settings, self.camera, config.shot_script(), self.tracker, margins
+        )
+        self.mpc_settings = self.controller.planning
+        self.fence_margin_m = self.controller.fence_margin_m
+        self.follower = self.controller.follower
         self.stop_event = asyncio.Event()
         self.decision = Decision(Engagement.PASSIVE, "starting")
         self.counters: Counter[str] = Counter()
         self.rejects: Counter[str] = Counter()
-        self.clamps: Counter[str] = Counter()
+        self.clamps = self.controller.clamps
         self.solve_ms: deque[float] = deque(maxlen=200)
         self.solve_failures = 0
         self.script_start_s: float | None = None
@@ -171,9 +153,7 @@ class Daemon:
         self.vehicle_limits: dict[str, float] = {}
         self._identity_said: str | None = None
         self.last_plan_result: Plan | SolveFailure | None = None
-        self.targets_fresh = False
         self._track_logged: dict[str, float] = {}
-        self._targets_cache: tuple[float, list[FloatArray]] = (-math.inf, [])
         self._tasks: list[asyncio.Task[None]] = []
         # Waits, off the loop, for the solver process to build its problem; the solves
         # themselves run in that process (cinepilot.control.solver_process).
@@ -185,6 +165,20 @@ class Daemon:
         self.notifier = SdNotifier()
         self.mpc: SolverProcess | None = None
         self.foxglove: Any = None  # cinepilot.daemon.foxglove_live.FoxgloveOutput
+
+    @property
+    def script(self) -> ShotScript:
+        """The shot script flown (replaced by a shot message)."""
+        return self.controller.script
+
+    @script.setter
+    def script(self, script: ShotScript) -> None:
+        self.controller.script = script
+
+    @property
+    def targets_fresh(self) -> bool:
+        """Whether the last tick had a fresh estimate of any target."""
+        return self.controller.targets_fresh
 
     # ------------------------------------------------------------------ time and logging
     def now(self) -> float:
@@ -486,12 +480,9 @@ class Daemon:
             pitch, yaw = gim.pitch_rad, gim.yaw_earth_rad
         else:
             pitch, yaw = 0.0, att.yaw_rad
-        lens = self._lens_now()
-        x = model.DroneState(
-            np.array(lp.position_ned_m), np.array(lp.velocity_ned_m_s),
-            camera_rotation(0.0, pitch, yaw), *lens,
-        ).to_vector()  # fmt: skip
-        if not np.all(np.isfinite(x)):
+        x = state_vector(np.array(lp.position_ned_m), np.array(lp.velocity_ned_m_s), pitch, yaw,
+                         self._lens_now())  # fmt: skip
+        if x is None:
             return None
         return x, self.now()
 
@@ -536,22 +527,10 @@ class Daemon:
         mpc = self.mpc
         if mpc is None:
             return
-        times = t + self.settings.dt_s * np.arange(1, self.settings.horizon + 1)
-        predictions = self.tracker.predict_all(times, t)
-        fresh = [p for p in predictions.values() if not p.stale]
-        self.targets_fresh = bool(fresh)
-        plan = self.follower.plan
-        predicted_cam = (
-            None if plan is None else np.array([plan.sample(tk)[0][model.P] for tk in times])
-        )
+        plan = self.controller.warm_start
         script_t0 = self.script_start_s if self.script_start_s is not None else t
         try:
-            ref = horizon_reference(
-                self.script, script_start_s=script_t0, step_times_s=times, predictions=fresh,
-                camera_position_ned_m=x[model.P], camera=self.camera,
-                predicted_camera_positions_ned_m=predicted_cam,
-                focal_length_mm=float(x[model.FOCAL]),
-            )  # fmt: skip
+            ref = self.controller.reference(x, t, script_t0)
         except ValueError as exc:
             self._reject("reference")
             self.event("reference", str(exc)[:200])
@@ -564,13 +543,12 @@ class Daemon:
         if isinstance(result, SolveFailure):
             self.solve_failures += 1
             self.counters[f"solve_{result.reason.value}"] += 1
-            new_plan = result.fallback
         else:
-            new_plan = result
             c = result.costs
             self.log(ch.COSTS, {"stamp_s": t, "dof": c.dof, "image": c.image, "pose": c.pose,
                                 "total": c.total})  # fmt: skip
-        self.follower.update(new_plan, self.now())
+        # The plan takes effect now, when its solve finished (stamped with the snapshot).
+        new_plan = self.controller.adopt(result, self.now())
         self._log_plan(new_plan, result)
 
     def _log_plan(self, plan: Plan, result: Plan | SolveFailure) -> None:
@@ -634,10 +612,10 @@ class Daemon:
         now = self.now()
         state = self.decision.state
         if state is Engagement.ENGAGED:
-            vehicle, gimbal, lens = self.follower.commands(now)
-            await self._send_vehicle(vehicle)
-            await self._send_gimbal(gimbal)
-            await self._send_lens(lens)
+            commands = self.controller.commands(now)
+            await self._emit_vehicle(commands.vehicle)
+            await self._emit_gimbal(commands.gimbal)
+            await self._emit_lens(commands.lens)
         elif state is Engagement.HOLDING:
             if self.hold_setpoint is not None:
                 await self._send_vehicle(replace(self.hold_setpoint, stamp_s=now))
@@ -704,19 +682,11 @@ class Daemon:
                 self.gimbal_controlled = result.accepted
                 self.event("gimbal", result.describe())
 
-    def _targets_now(self) -> list[FloatArray]:
-        """Target estimates for the clamp, predicted at most every 0.1 s (20 Hz streamer)."""
-        now = self.now()
-        if now - self._targets_cache[0] >= 0.1:
-            predictions = self.tracker.predict_all([now], now).values()
-            self._targets_cache = (now, [p.positions_ned_m[0] for p in predictions])
-        return self._targets_cache[1]
-
     async def _send_vehicle(self, sp: VehicleSetpoint) -> None:
-        out, why = clamp_vehicle_setpoint(
-            sp, self.settings.safety, np.zeros(3), self._targets_now()
-        )
-        self.clamps.update(why)
+        await self._emit_vehicle(self.controller.clamp_vehicle(sp)[0])
+
+    async def _emit_vehicle(self, out: VehicleSetpoint | None) -> None:
+        """Send a setpoint that went through the clamp (None: nothing to send)."""
         if out is None or self.link is None:
             return
         await self.link.send_setpoint(out)
@@ -728,8 +698,9 @@ class Daemon:
                                         "yaw_rad": out.yaw_rad})  # fmt: skip
 
     async def _send_gimbal(self, cmd: GimbalCommand) -> None:
-        out, why = clamp_gimbal_command(cmd, self.settings.safety)
-        self.clamps.update(why)
+        await self._emit_gimbal(self.controller.clamp_gimbal(cmd)[0])
+
+    async def _emit_gimbal(self, out: GimbalCommand | None) -> None:
         if out is None or self.link is None:
             return
         await self.link.set_gimbal(out)
@@ -747,8 +718,9 @@ class Daemon:
                                               0.0, 0.0))  # fmt: skip
 
     async def _send_lens(self, cmd: LensSetpoint) -> None:
-        out, why = clamp_lens_setpoint(cmd, self.settings.lens)
-        self.clamps.update(why)
+        await self._emit_lens(self.controller.clamp_lens(cmd)[0])
+
+    async def _emit_lens(self, out: LensSetpoint | None) -> None:
         if out is None:
             return
         self.last_lens_command = out

@@ -1,13 +1,20 @@
-"""The offline closed loop: scene -> tracker -> shot script -> MPC -> follower -> physics.
+"""The offline closed loop: the daemon's own tick and command path, in simulated time.
 
-Time advances in fixed physics steps; the tracker is fed at the perception rate, setpoints
-are streamed at the setpoint rate, the MPC ticks every dt on a snapshot of the state, as
-the daemon does. Everything is seeded: two runs with the same arguments are identical.
+scene -> tracker -> :class:`~cinepilot.daemon.controller.TickController` (the daemon's
+reference, plan adoption, plan following and clamp) -> the link's gimbal law -> the mock
+vehicle's physics (:mod:`sitl.physics`) and the simulated lens. Time advances in fixed
+physics steps; the tracker is fed at the perception rate, commands are streamed at the
+setpoint rate, and the MPC ticks every dt on a snapshot of the state, as the daemon does.
+A plan takes effect when its solve would have finished: the snapshot's time plus the
+solve's measured latency (rounded up to the physics step), or a fixed ``latency_s``.
+Everything else is seeded: with a fixed latency, two runs with the same arguments are
+identical.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -15,17 +22,13 @@ from typing import Literal
 import numpy as np
 
 from cinepilot.config.model import CinepilotConfig
-from cinepilot.control.commands import PlanFollower
+from cinepilot.control.commands import GimbalCommand
 from cinepilot.control.mpc import CineMpc, PinnedLens
 from cinepilot.control.plan import Plan, SolveFailure
 from cinepilot.control.references import StepReference
-from cinepilot.control.safety import (
-    clamp_gimbal_command,
-    clamp_lens_setpoint,
-    clamp_vehicle_setpoint,
-)
 from cinepilot.core import model
-from cinepilot.core.geometry import FloatArray, camera_rotation, look_at, wrap_angle
+from cinepilot.core.geometry import FloatArray, camera_rotation, look_at
+from cinepilot.daemon.controller import PlanMargins, TickController, state_vector
 from cinepilot.estimation.tracker import TargetTracker
 from cinepilot.estimation.types import TargetPrediction
 from cinepilot.messages.lens import LensCommand, LensState
@@ -35,8 +38,13 @@ from sitl.lens import LensSim
 from sitl.scene import PersonTruth, Scene
 
 Controller = Literal["cinempc", "baseline"]
+#: Where a flight starts: hovering 6 m in front of the first target (one sequence alone),
+#: or where ``cinepilot sim`` engages, over home at the take-off altitude (the script).
+Start = Literal["in_front", "takeoff"]
+Flavour = Literal["ardupilot", "px4"]
 
-#: The paper's baseline: intrinsics a camera operator would preset (SPEC section 2).
+#: The paper's baseline: intrinsics a camera operator would preset (SPEC section 2); the
+#: daemon's ``--baseline`` flies the same.
 BASELINE_LENS = PinnedLens(focal_length_mm=35.0, focus_distance_m=5.0, f_number=4.0)
 
 
@@ -64,6 +72,8 @@ class TickRecord:
     solve_ms: float | None
     failed: bool
     inputs: FloatArray  # the first planned input (a, Omega, lens rates)
+    #: When this tick's plan took effect, s after the snapshot (None: not recorded).
+    latency_s: float | None = None
 
 
 @dataclass
@@ -110,6 +120,34 @@ def initial_camera(truth: dict[str, PersonTruth], focus_id: str) -> tuple[FloatA
     return pos, rot
 
 
+def link_gimbal_targets(
+    command: GimbalCommand, flavour: Flavour
+) -> tuple[physics.AxisTarget, physics.AxisTarget]:
+    """The link's gimbal control law as the mock's gimbal takes it: (pitch, earth-frame yaw).
+
+    Both flavours' links send angle targets with an earth-frame yaw and the rates unset
+    (NaN): ArduPilot GIMBAL_MANAGER_SET_PITCHYAW, PX4 GIMBAL_MANAGER_SET_ATTITUDE
+    (:meth:`cinepilot.adapters.mavlink_link.MavlinkLink.set_gimbal`). The mock's ArduPilot
+    takes the angles (angles win over rates), its PX4 each axis's angle with no rate
+    (``sitl.vehicle.MockVehicle._set_gimbal``); the yaw is turned into the body frame at
+    every physics step (:func:`gimbal_body_targets`).
+    """
+    if flavour not in ("ardupilot", "px4"):
+        raise ValueError(f"no gimbal law for the autopilot {flavour!r}")
+    return (physics.AxisTarget(angle_rad=command.pitch_rad),
+            physics.AxisTarget(angle_rad=command.yaw_rad))  # fmt: skip
+
+
+def gimbal_body_targets(
+    pitch: physics.AxisTarget, yaw_earth: physics.AxisTarget, vehicle_yaw_rad: float
+) -> tuple[physics.AxisTarget, physics.AxisTarget]:
+    """An earth-frame yaw target in the gimbal's (body) frame, as the mock does each step."""
+    if yaw_earth.angle_rad is None:
+        return pitch, yaw_earth
+    body = physics.wrap_pi(yaw_earth.angle_rad - vehicle_yaw_rad)
+    return pitch, physics.AxisTarget(angle_rad=body, rate_rad_s=yaw_earth.rate_rad_s)
+
+
 def fly(
     config: CinepilotConfig,
     controller: Controller,
@@ -118,94 +156,105 @@ def fly(
     seed: int = 0,
     scene: Scene | None = None,
     rates: LoopRates | None = None,
-    time_budget_s: float = 10.0,
+    latency_s: float | None = None,
+    time_budget_s: float | None = None,
+    start: Start = "in_front",
+    gimbal_law: Flavour | None = None,
 ) -> FlightLog:
-    """Fly the config's shot script from ``t_start_s`` to ``t_end_s`` (script time).
+    """Fly the config's shot script from ``t_start_s`` to ``t_end_s`` (script time, s).
 
-    ``time_budget_s`` is generous on purpose: offline, the loop waits for the solver; the
-    solve times it records are the real ones and go into the report as such.
+    The daemon's tick and command path (:class:`TickController`, built as the daemon
+    builds it) in simulated time. ``latency_s``: when a plan takes effect after its
+    snapshot; None: the solve's measured time (the wall time of the call), rounded up to
+    the physics step. ``time_budget_s``: the solver's budget (None: the config's, as in
+    the daemon). ``gimbal_law``: the flavour whose link steers the gimbal (None: the
+    config's autopilot).
     """
     rates = rates or LoopRates()
-    settings = replace(config.mpc_settings(), time_budget_s=time_budget_s)
+    limits = config.mpc_settings()
     camera = config.camera_model()
-    script = config.shot_script()
-    pinned = BASELINE_LENS if controller == "baseline" else None
-    mpc = CineMpc(settings, camera, pinned_lens=pinned)
     tracker = TargetTracker(config.to_tracker_settings())
+    # The daemon's default margins (DaemonOptions takes its defaults from PlanMargins).
+    ctl = TickController(limits, camera, config.shot_script(), tracker, PlanMargins())
+    planning = ctl.planning
+    if time_budget_s is not None:
+        planning = replace(planning, time_budget_s=time_budget_s)
+    pinned = BASELINE_LENS if controller == "baseline" else None
+    mpc = CineMpc(planning, camera, pinned_lens=pinned)
+    law: Flavour = gimbal_law or config.vehicle.autopilot
     scene = scene or park_scene(config, seed)
-    follower = PlanFollower(blend_s=settings.dt_s)
-    safety = settings.safety
-    lens_limits = settings.lens
-    home = np.zeros(3)
 
     truth0 = scene.truth(t_start_s)
-    focus_id = sorted(truth0)[0] if "man" not in truth0 else "man"
-    cam_pos, cam_rot = initial_camera(truth0, focus_id)
-    _, pitch0, yaw0 = _rpy(cam_rot)
+    if start == "in_front":
+        focus_id = sorted(truth0)[0] if "man" not in truth0 else "man"
+        cam_pos, cam_rot = initial_camera(truth0, focus_id)
+        _, pitch0, yaw0 = _rpy(cam_rot)
+    else:
+        cam_pos = np.array([0.0, 0.0, -config.vehicle.takeoff_altitude_m])
+        pitch0, yaw0 = 0.0, 0.0
     copter = physics.CopterState(position_ned_m=tuple(cam_pos), yaw_rad=yaw0)
     gimbal = physics.GimbalState(pitch_rad=pitch0, yaw_rad=0.0)
-    gimbal_limits = physics.GimbalLimits(
-        pitch_min_rad=safety.gimbal_pitch_rad.low, pitch_max_rad=safety.gimbal_pitch_rad.high,
-        max_rate_rad_s=safety.max_gimbal_rate_rad_s * 1.5,
-    )  # fmt: skip
+    # The mock vehicle's own models (sitl.vehicle.VehicleConfig's defaults).
+    gimbal_limits = physics.GimbalLimits()
     copter_limits = physics.CopterLimits()
     lens0 = BASELINE_LENS
     lens = LensSim(
-        lens_limits,
+        limits.lens,
         initial=LensState(t_start_s, lens0.focal_length_mm, lens0.focus_distance_m, lens0.f_number),
     )
     target = physics.hold_target(tuple(cam_pos), yaw0)
     gimbal_pitch = physics.AxisTarget(angle_rad=pitch0)
-    gimbal_yaw = physics.AxisTarget(angle_rad=0.0)
+    gimbal_yaw_earth = physics.AxisTarget(angle_rad=yaw0)
 
     log = FlightLog(controller=controller, t_start_s=t_start_s, t_end_s=t_end_s)
     dt = rates.physics_dt_s
-    steps_per_tick = round(settings.dt_s / dt)
+    steps_per_tick = round(limits.dt_s / dt)
     steps_per_setpoint = round(1.0 / (rates.setpoint_hz * dt))
     steps_per_track = round(1.0 / (rates.perception_hz * dt))
     n_steps = round((t_end_s - t_start_s) / dt)
     last_raw: dict[str, FloatArray] = {}
-    plan: Plan | None = None
+    #: A solve that has not finished yet: (the step it takes effect at, its result).
+    pending: tuple[int, Plan | SolveFailure] | None = None
 
     for i in range(n_steps + 1):
         t = t_start_s + i * dt
+        if pending is not None and i >= pending[0]:
+            ctl.adopt(pending[1], t)
+            pending = None
         if i % steps_per_track == 0:
             for track in scene.observe(t):
                 last_raw[track.target_id] = np.asarray(track.position.as_array(), dtype=float)  # type: ignore[union-attr]
                 tracker.update(track, t)
-        cam_rot = camera_rotation(0.0, gimbal.pitch_rad, copter.yaw_rad + gimbal.yaw_rad)
+        camera_yaw = copter.yaw_rad + gimbal.yaw_rad
+        cam_rot = camera_rotation(0.0, gimbal.pitch_rad, camera_yaw)
         lens_state = lens.state()
-        if i % steps_per_tick == 0:
-            x = model.DroneState(
-                np.array(copter.position_ned_m), np.array(copter.velocity_ned_m_s), cam_rot,
-                lens_state.focal_length_mm, lens_state.focus_distance_m, lens_state.f_number,
-            ).to_vector()  # fmt: skip
-            times = t + settings.dt_s * np.arange(1, settings.horizon + 1)
-            predictions = tracker.predict_all(times, t)
-            predicted_cam = (
-                None if plan is None else np.array([plan.sample(tk)[0][model.P] for tk in times])
-            )
-            ref = horizon_reference(
-                script, script_start_s=0.0, step_times_s=times,
-                predictions=predictions.values(), camera_position_ned_m=x[model.P],
-                camera=camera, predicted_camera_positions_ned_m=predicted_cam,
-                focal_length_mm=lens_state.focal_length_mm,
-            )  # fmt: skip
-            result = mpc.solve(x, ref, t, plan, home_ned_m=home)
-            failed = isinstance(result, SolveFailure)
-            if isinstance(result, SolveFailure):
-                log.solve_failures += 1
-                plan = result.fallback
+        lens_now = (lens_state.focal_length_mm, lens_state.focus_distance_m, lens_state.f_number)
+        # The daemon's tick: a snapshot, the reference, a solve (skipped while one runs).
+        if i % steps_per_tick == 0 and pending is None:
+            x = state_vector(np.array(copter.position_ned_m), np.array(copter.velocity_ned_m_s),
+                             gimbal.pitch_rad, camera_yaw, lens_now)  # fmt: skip
+            if x is None:
+                raise ValueError(f"non-finite simulated state at t = {t:.2f} s")
+            ref = ctl.reference(x, t, script_start_s=0.0)
+            tic = time.perf_counter()
+            result = mpc.solve(x, ref, t, ctl.warm_start, home_ned_m=ctl.home_ned_m)
+            took_s = time.perf_counter() - tic if latency_s is None else latency_s
+            delay_steps = max(0, math.ceil(took_s / dt - 1e-9))
+            if delay_steps == 0:
+                ctl.adopt(result, t)
             else:
-                plan = result
-            follower.update(plan, t)
+                pending = (i + delay_steps, result)
+            failed = isinstance(result, SolveFailure)
+            log.solve_failures += int(failed)
+            plan = result.fallback if isinstance(result, SolveFailure) else result
             truth = scene.truth(t)
             true_ref = horizon_reference(
-                script, script_start_s=0.0, step_times_s=[t],
+                ctl.script, script_start_s=0.0, step_times_s=[t],
                 predictions=_truth_predictions(truth, t), camera_position_ned_m=x[model.P],
                 camera=camera, focal_length_mm=lens_state.focal_length_mm,
             ).steps[0]  # fmt: skip
             stats = result.stats
+            estimates = tracker.predict_all([t], t)
             log.ticks.append(
                 TickRecord(
                     t_s=t,
@@ -215,19 +264,20 @@ def fly(
                     focus_distance_m=lens_state.focus_distance_m,
                     f_number=lens_state.f_number,
                     truth=truth,
-                    estimates_ned_m={k: v.positions_ned_m[0] - v.velocities_ned_m_s[0]
-                                     * (v.times_s[0] - t) for k, v in predictions.items()},
+                    estimates_ned_m={k: v.positions_ned_m[0] for k, v in estimates.items()},
                     raw_ned_m=dict(last_raw),
                     true_reference=true_ref,
                     solve_ms=None if stats is None else stats.solve_time_s * 1e3,
                     failed=failed,
                     inputs=plan.inputs[0].copy(),
+                    latency_s=delay_steps * dt,
                 )
-            )  # fmt: skip
-        if i % steps_per_setpoint == 0 and follower.plan is not None:
-            estimates = [v.positions_ned_m[0] for v in tracker.predict_all([t], t).values()]
-            sp, why = clamp_vehicle_setpoint(follower.vehicle_setpoint(t), safety, home, estimates)
-            _count(log, why)
+            )
+        # The daemon's engaged stream tick: the followed plan's commands through the clamp.
+        if i % steps_per_setpoint == 0 and ctl.follower.plan is not None:
+            commands = ctl.commands(t)
+            _count(log, commands.reasons)
+            sp = commands.vehicle
             if sp is not None:
                 target = physics.CopterTarget(
                     position_ned_m=tuple(sp.position_ned_m),
@@ -235,14 +285,9 @@ def fly(
                     accel_ned_m_s2=tuple(sp.acceleration_ned_m_s2),
                     yaw_rad=sp.yaw_rad,
                 )
-            gc, why = clamp_gimbal_command(follower.gimbal_command(t), safety)
-            _count(log, why)
-            if gc is not None:
-                gimbal_pitch = physics.AxisTarget(gc.pitch_rad, gc.pitch_rate_rad_s)
-                rel_yaw = float(wrap_angle(gc.yaw_rad - copter.yaw_rad))
-                gimbal_yaw = physics.AxisTarget(rel_yaw, gc.yaw_rate_rad_s - copter.yaw_rate_rad_s)
-            ls, why = clamp_lens_setpoint(follower.lens_setpoint(t), lens_limits)
-            _count(log, why)
+            if commands.gimbal is not None:
+                gimbal_pitch, gimbal_yaw_earth = link_gimbal_targets(commands.gimbal, law)
+            ls = commands.lens
             if ls is not None:
                 lens.command(
                     LensCommand(
@@ -253,7 +298,8 @@ def fly(
                     )
                 )  # fmt: skip
         copter = physics.step_copter(copter, target, copter_limits, dt, motors_on=True)
-        gimbal = physics.step_gimbal(gimbal, gimbal_pitch, gimbal_yaw, gimbal_limits, dt)
+        pitch_t, yaw_t = gimbal_body_targets(gimbal_pitch, gimbal_yaw_earth, copter.yaw_rad)
+        gimbal = physics.step_gimbal(gimbal, pitch_t, yaw_t, gimbal_limits, dt)
         lens.step(dt)
     return log
 
@@ -267,6 +313,12 @@ def _rpy(rot: FloatArray) -> tuple[float, float, float]:
     from cinepilot.core.geometry import camera_rpy
 
     return camera_rpy(rot)
+
+
+def script_window(config: CinepilotConfig) -> tuple[float, float]:
+    """(0, end) in script time of the whole script (its last sequence as in ``sequence_window``)."""
+    script = config.shot_script()
+    return 0.0, sequence_window(config, len(script.sequences) - 1)[1]
 
 
 def sequence_window(config: CinepilotConfig, index: int) -> tuple[float, float]:

@@ -1,9 +1,12 @@
 """``cinepilot evaluate``: the paper's sequences, CineMPC against the baseline, offline.
 
-Each sequence is flown from a few seconds into the sequence before it (so its transition
-is part of the flight) to its end, once with CineMPC and once with the baseline (lens
-pinned at 35 mm, 5 m, f/4), seeded. Prints a table, or one JSON object with ``--json``,
-and writes the paper's plots and rendered frames into ``--out``.
+The whole shot script is flown in one flight, as ``cinepilot sim`` flies it (from a hover
+over home at the take-off altitude), by the daemon's own tick and command path in
+simulated time (:mod:`cinepilot.evaluation.offline`), once with CineMPC and once with the
+baseline (lens pinned at 35 mm, 5 m, f/4), seeded; ``--sequences`` are the ones reported.
+``--each-alone`` flies each sequence on its own instead, from a few seconds into the one
+before it. Prints a table, or one JSON object with ``--json``, and writes the paper's
+plots and rendered frames into ``--out``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the scene's noise")
     parser.add_argument("-c", "--config", default="paper", help="config file or shipped name")
     parser.add_argument("--no-frames", action="store_true", help="skip the rendered frames")
+    parser.add_argument("--each-alone", action="store_true",
+                        help="fly each sequence on its own (from a hover in front of the "
+                        "target) instead of the whole script in one flight")  # fmt: skip
 
 
 def default_out_dir(kind: str) -> Path:
@@ -42,25 +48,37 @@ def load(config_arg: str):  # type: ignore[no-untyped-def]
 
 
 def evaluate(config: Any, numbers: list[int], seed: int, out: Path | None,
-             frames: bool, progress: bool) -> dict[str, Any]:  # fmt: skip
+             frames: bool, progress: bool, each_alone: bool = False) -> dict[str, Any]:  # fmt: skip
     from cinepilot.evaluation import plots
     from cinepilot.evaluation.metrics import sequence_metrics
-    from cinepilot.evaluation.offline import find_sequence, fly, sequence_window
+    from cinepilot.evaluation.offline import find_sequence, fly, script_window, sequence_window
 
     camera = config.camera_model()
     result: dict[str, Any] = {"sequences": {}, "files": []}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    for number in numbers:
-        start, end = sequence_window(config, find_sequence(config, number))
-        t0 = max(0.0, start - LEAD_IN_S)
+
+    def flown(t0: float, end: float, what: str) -> dict[str, Any]:
         logs = {}
         for controller in ("cinempc", "baseline"):
             tic = time.perf_counter()
-            logs[controller] = fly(config, controller, t0, end, seed=seed)
+            logs[controller] = fly(config, controller, t0, end, seed=seed,
+                                   start="in_front" if each_alone else "takeoff")  # fmt: skip
             if progress:
-                print(f"seq{number} {controller:8s} flown {t0:.0f}-{end:.0f} s in "
+                print(f"{what} {controller:8s} flown {t0:.0f}-{end:.0f} s in "
                       f"{time.perf_counter() - tic:.1f} s", file=sys.stderr)  # fmt: skip
+        return logs
+
+    whole = None if each_alone else flown(*script_window(config), "script")
+    result["flown"] = (
+        {"each_alone": True} if whole is None
+        else {"each_alone": False, "t_start_s": whole["cinempc"].t_start_s,
+              "t_end_s": whole["cinempc"].t_end_s}
+    )  # fmt: skip
+    for number in numbers:
+        start, end = sequence_window(config, find_sequence(config, number))
+        logs = whole if whole is not None else flown(max(0.0, start - LEAD_IN_S), end,
+                                                     f"seq{number}")  # fmt: skip
         result["sequences"][f"seq{number}"] = {
             c: sequence_metrics(log, camera, start, end).as_dict() for c, log in logs.items()
         }
@@ -109,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     config = load(args.config)
     out = args.out if args.out is not None else default_out_dir("evaluate")
     tic = time.perf_counter()
-    result = evaluate(config, numbers, args.seed, out, not args.no_frames, not args.json)
+    result = evaluate(config, numbers, args.seed, out, not args.no_frames, not args.json,
+                      args.each_alone)  # fmt: skip
     result["out"] = str(out)
     result["wall_time_s"] = round(time.perf_counter() - tic, 1)
     if args.json:
