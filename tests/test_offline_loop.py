@@ -26,11 +26,13 @@ from cinepilot.evaluation.offline import (
 from sitl import physics
 
 #: seq. 5 (the cowboy shot) image error bound, px, over its second half. Measured on
-#: sim.toml, seed 0, the whole script in one flight: 27-32 px with the measured solve
-#: latency (3 runs), 31.4 px with 20 ms (this test), 37-38 px with 40-100 ms, where the
-#: camera ends the script 25 m off its distance. A gimbal law that loses the woman (the
-#: issue's 87-277 px in `cinepilot sim`) or a tick that adopts plans wrongly is far above.
-SEQ5_IMAGE_BOUND_PX = 40.0
+#: sim.toml, seed 0, the whole script in one flight: 31.4 px with 20 ms (this test); the
+#: flight has two outcomes that a 10 ms change of latency switches between (the camera
+#: 8 m or 25 m off its distance): 24-42 px over fixed latencies of 0-100 ms, 27-41 px with
+#: the measured one. 50 px is above both, so a change elsewhere that flips the outcome
+#: does not fail this; a gimbal law that loses the woman is far above (rates alone, with
+#: no angle feedback: 771 px here; the issue saw 87-277 px in `cinepilot sim`).
+SEQ5_IMAGE_BOUND_PX = 50.0
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
