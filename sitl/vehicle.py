@@ -728,7 +728,9 @@ class MockVehicle:
         if mode is None:
             return int(mav.MAV_RESULT_DENIED)
         ap = self.config.flavour is Flavour.ARDUPILOT
-        if ap and mode in _AP_POSITION_MODES and not self._position_valid:
+        if ap and self._armed and mode in _AP_POSITION_MODES and not self._position_valid:
+            # ArduCopter checks a mode's needs only when armed (disarmed, GUIDED is taken
+            # at once on the firmware; the arm in it is then refused).
             return int(mav.MAV_RESULT_FAILED)
         if not ap and mode == "OFFBOARD" and not self._offboard_available():
             return int(mav.MAV_RESULT_TEMPORARILY_REJECTED)

@@ -157,8 +157,16 @@ def test_mock_ardupilot_refuses_guided_arm_until_the_ekf_uses_gps() -> None:
             r = arming_readiness(t, AP)
             assert not r.ready and "EKF" in r.waiting_for
             assert t.local_position is None  # ArduPilot sends none before the EKF has GPS
-            assert (await link.set_guided_mode()).accepted is False  # GUIDED needs position
+            # Disarmed, GUIDED is taken at once (as on the firmware), but not the arm in it.
+            assert (await link.set_guided_mode()).accepted
+            refused = await link.arm()
+            assert not refused.accepted
+            await link.wait_for(lambda t: t.prearm_text == "Arm: Need Position Estimate", 5.0)
+            assert "Need Position" in arming_readiness(link.telemetry, AP).waiting_for
             # STABILIZE arms without a position (arming checks off), then disarms by itself.
+            conn = link._conn  # type: ignore[attr-defined]
+            conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0)
+            await link.wait_for(lambda t: t.custom_mode == 0, 5.0)
             armed = await link.arm()
             assert armed.accepted
             await link.wait_for(lambda t: t.armed, 5.0)

@@ -277,13 +277,10 @@ def test_arming_refused_without_position_estimate(flavour: Flavour, refusal: int
     with link(flavour) as g:
         g.vehicle.set_position_estimate_valid(False)
         if flavour is Flavour.ARDUPILOT:
-            # ArduPilot arms in STABILIZE without a position (arming checks off), not in a
-            # mode that needs one, and does not even enter GUIDED without it.
-            assert g.set_mode("GUIDED") == mav.MAV_RESULT_FAILED
-            assert g.set_mode("LOITER") == mav.MAV_RESULT_FAILED
-            g.vehicle.set_position_estimate_valid(True)
+            # ArduCopter takes any mode while disarmed (the firmware accepts GUIDED at
+            # once), arms in STABILIZE without a position (arming checks off), but not in
+            # a mode that needs one.
             assert g.set_mode("GUIDED") == mav.MAV_RESULT_ACCEPTED
-            g.vehicle.set_position_estimate_valid(False)
         assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == refusal
         assert not g.vehicle.state.armed
         g.vehicle.set_position_estimate_valid(True)
@@ -696,8 +693,13 @@ def test_type_mask_decoding() -> None:
 def test_ardupilot_refusals_and_forced_disarm_in_air() -> None:
     with link(Flavour.ARDUPILOT) as g:
         g.vehicle.set_position_estimate_valid(False)
-        assert g.set_mode("GUIDED") == mav.MAV_RESULT_FAILED
+        # Disarmed, any mode is taken (the firmware: GUIDED at once); armed without a
+        # position, a mode that needs one is refused.
+        assert g.set_mode("GUIDED") == mav.MAV_RESULT_ACCEPTED
         assert g.set_mode("STABILIZE") == mav.MAV_RESULT_ACCEPTED  # needs no position
+        assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+        assert g.set_mode("GUIDED") == mav.MAV_RESULT_FAILED
+        assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_ACCEPTED
         g.vehicle.set_position_estimate_valid(True)
         ardupilot_airborne(g, 4.0)
         assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mav.MAV_RESULT_DENIED
