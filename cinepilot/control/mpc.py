@@ -414,7 +414,7 @@ class CineMpc:
         inf = math.inf
         lim, lens = s.safety, s.lens
         u_lo = np.array(
-            [-lim.max_acceleration_m_s2] * 3
+            [-a for a in lim.acceleration_box_m_s2]
             + [-lim.max_gimbal_rate_rad_s] * 3
             + [-lens.focal_rate_mm_s, -lens.focus_rate_m_s, -lens.f_number_rate_1_s]
         )
@@ -780,7 +780,7 @@ class CineMpc:
         """Per-stage bounds on the down position (k = 1..N): [low, high], widened where
         the best climb (or descent) from x0 cannot get there by step k."""
         s = self.settings
-        a, dt, vmax = s.safety.max_acceleration_m_s2, s.dt_s, s.safety.max_speed_m_s
+        a, dt, vmax = s.safety.acceleration_box_m_s2[2], s.dt_s, s.safety.max_speed_m_s
         n = self.horizon
         lo = np.full(n, low)
         hi = np.full(n, high)
