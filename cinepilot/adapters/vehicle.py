@@ -27,6 +27,7 @@ from types import TracebackType
 from typing import TypeVar
 
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
+from cinepilot.core import geometry
 
 Clock = Callable[[], float]
 _T = TypeVar("_T")
@@ -746,15 +747,7 @@ def wrap_pi(angle_rad: float) -> float:
 
 def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> list[float]:
     """w-x-y-z quaternion of ZYX Euler angles (the inverse of ``euler_from_quaternion``)."""
-    cr, sr = math.cos(roll_rad / 2.0), math.sin(roll_rad / 2.0)
-    cp, sp = math.cos(pitch_rad / 2.0), math.sin(pitch_rad / 2.0)
-    cy, sy = math.cos(yaw_rad / 2.0), math.sin(yaw_rad / 2.0)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
+    return [float(v) for v in geometry.rpy_to_quaternion(roll_rad, pitch_rad, yaw_rad)]
 
 
 _PREARM_PREFIXES = ("prearm:", "arm:", "preflight fail", "arming denied", "failsafe")
@@ -780,25 +773,6 @@ GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME = 32
 GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME = 64
 
 
-def _rotation_zyx(roll: float, pitch: float, yaw: float) -> list[list[float]]:
-    """Body-to-NED rotation matrix of ZYX Euler angles (yaw, then pitch, then roll)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
-
-
-def _euler_zyx(m: list[list[float]]) -> tuple[float, float, float]:
-    roll = math.atan2(m[2][1], m[2][2])
-    pitch = math.asin(max(-1.0, min(1.0, -m[2][0])))
-    yaw = math.atan2(m[1][0], m[0][0])
-    return roll, pitch, yaw
-
-
 def compose_body_mount(
     vehicle_rpy_rad: tuple[float, float, float], mount_rpy_rad: tuple[float, float, float]
 ) -> tuple[float, float, float]:
@@ -807,10 +781,8 @@ def compose_body_mount(
     A servo gimbal holds the camera at ``mount_rpy_rad`` relative to the airframe, so the
     camera's attitude in NED is the vehicle's rotation followed by the mount's.
     """
-    a = _rotation_zyx(*vehicle_rpy_rad)
-    b = _rotation_zyx(*mount_rpy_rad)
-    m = [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
-    return _euler_zyx(m)
+    rotation = geometry.rpy_to_rotation(*vehicle_rpy_rad) @ geometry.rpy_to_rotation(*mount_rpy_rad)
+    return geometry.rotation_to_rpy(rotation)
 
 
 class GimbalReportFrame(enum.Enum):
