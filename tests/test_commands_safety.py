@@ -150,3 +150,18 @@ def test_braking_envelope_lets_the_vehicle_stop_before_the_fence_and_the_floor()
     # At the fence itself nothing may point outward.
     v, _ = clamp([0.0, 12.0, -5.0], [0.0, 2.0, 0.0])
     assert v[1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_acceleration_feed_forward_has_no_pulse_at_a_re_plan():
+    # Two plans that brake the same way, the second starting 1 m/s slower (a re-plan from
+    # a vehicle lagging its setpoints): the velocity blends over 0.3 s, but the sent
+    # acceleration stays between the plans' own, with no (v_new - v_old) / blend pulse.
+    first = hold_plan(state((0, 0, -5), (3.0, 0, 0)), 0.0, 0.3, 5, 3.0)
+    second = hold_plan(state((0.9, 0, -5), (2.0, 0, 0)), 0.3, 0.3, 5, 3.0)
+    f = PlanFollower(blend_s=0.3, accel_window_s=0.3)
+    f.update(first, 0.0)
+    f.update(second, 0.3)
+    sent = [f.vehicle_setpoint(t).acceleration_ned_m_s2[0] for t in np.linspace(0.3, 0.6, 31)]
+    planned = [p.inputs[:, 0] for p in (first, second)]
+    low = min(float(np.min(a)) for a in planned) - 1e-9
+    assert min(sent) >= low and max(sent) <= 1e-9  # braking only: never a forward kick

@@ -108,17 +108,28 @@ class PlanFollower:
         x[model.ROT] = nearest_rotation(x[model.ROT].reshape(3, 3)).reshape(9)
         return x, (1.0 - a) * u_old + a * u_new
 
+    def _window_acceleration(self, plan: Plan, t_s: float) -> FloatArray:
+        """``plan``'s mean acceleration over ``accel_window_s`` around ``t_s`` (m/s^2)."""
+        w = self.accel_window_s
+        before, _ = plan.sample(t_s - 0.5 * w)
+        after, _ = plan.sample(t_s + 0.5 * w)
+        return np.asarray((after[model.V] - before[model.V]) / w, dtype=float)
+
     def commands(self, t_s: float) -> tuple[VehicleSetpoint, GimbalCommand, LensSetpoint]:
         """All three commands at ``t_s`` from two samples of the plan (the streamer's call)."""
         x, u = self.sample(t_s)
         x_next, _ = self.sample(t_s + self.derivative_step_s)
         h = self.derivative_step_s
         acceleration = u[model.ACC].copy()
-        if self.accel_window_s > 0.0:
-            w = self.accel_window_s
-            before, _ = self.sample(t_s - 0.5 * w)
-            after, _ = self.sample(t_s + 0.5 * w)
-            acceleration = (after[model.V] - before[model.V]) / w
+        if self.accel_window_s > 0.0 and self._plan is not None:
+            # Each plan's own mean acceleration over the window, blended like the rest: the
+            # derivative of the blended velocity would add (v_new - v_old) / blend_s, a
+            # pulse at every re-plan whenever the new plan starts off the old one.
+            acceleration = self._window_acceleration(self._plan, t_s)
+            a = _smoothstep((t_s - self._blend_start_s) / self.blend_s) if self.blend_s > 0 else 1.0
+            if self._previous is not None and a < 1.0:
+                old = self._window_acceleration(self._previous, t_s)
+                acceleration = (1.0 - a) * old + a * acceleration
         _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
         _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
         yaw_rate = float(wrap_angle(yaw_n - yaw)) / h
