@@ -22,8 +22,12 @@ import time
 from collections.abc import Callable, Sequence
 
 
-async def _action_lines(on_action: Callable[[float], None]) -> None:
-    """Read ``action T`` lines from standard input and hand T over (until EOF)."""
+async def _action_lines(on_action: Callable[[float], None], stop: asyncio.Event) -> None:
+    """Read ``action T`` lines from standard input and hand T over; at EOF set ``stop``.
+
+    Standard input is the pipe from ``cinepilot sim``: its end means the simulator is
+    gone (even killed), and the world and the mock vehicle must not outlive it.
+    """
     loop = asyncio.get_running_loop()
     reader = asyncio.StreamReader()
     await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(reader), sys.stdin)
@@ -36,6 +40,7 @@ async def _action_lines(on_action: Callable[[float], None]) -> None:
                 continue
             if math.isfinite(t):
                 on_action(t)
+    stop.set()
 
 
 def _schedule_faults(
@@ -74,7 +79,7 @@ async def _vehicle(args: argparse.Namespace) -> int:
         tasks: list[asyncio.Task[None]] = []
         if args.wait_for_action:
             tasks.append(asyncio.create_task(_action_lines(
-                lambda t: _schedule_faults(args.inject, t, clock, fire))))  # fmt: skip
+                lambda t: _schedule_faults(args.inject, t, clock, fire), stop)))  # fmt: skip
         else:
             _schedule_faults(args.inject, clock(), clock, fire)
         await stop.wait()
@@ -133,7 +138,7 @@ async def _world(args: argparse.Namespace) -> int:
         tasks: list[asyncio.Task[None]] = []
         if args.wait_for_action:
             scene.set_action(math.inf)
-            tasks.append(asyncio.create_task(_action_lines(action)))
+            tasks.append(asyncio.create_task(_action_lines(action, stop)))
         else:
             _schedule_faults(args.inject, 0.0, clock, fire)
         print(f"sitl world: scene {args.scenario!r} and lens on {args.prefix}", flush=True)
