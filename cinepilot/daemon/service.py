@@ -22,7 +22,7 @@ import math
 import signal
 import time
 from collections import Counter, deque
-from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -37,6 +37,7 @@ from cinepilot.adapters.vehicle import (
     LinkSettings,
     VehicleLink,
     VehicleLinkError,
+    VehicleTelemetry,
     arming_readiness,
     identity_problem,
     limits_beyond_vehicle,
@@ -132,7 +133,6 @@ class Daemon:
             self.settings, self.camera, config.shot_script(), self.tracker, margins
         )
         self.mpc_settings = self.controller.planning
-        self.fence_margin_m = self.controller.fence_margin_m
         self.follower = self.controller.follower
         self.stop_event = asyncio.Event()
         self.decision = Decision(Engagement.PASSIVE, "starting")
@@ -149,8 +149,6 @@ class Daemon:
         self.left_guided_s = -math.inf
         self.gimbal_controlled = False
         self._autostart_failed = False
-        #: The autopilot's own guided-control limits, SI, once read (``limits`` events).
-        self.vehicle_limits: dict[str, float] = {}
         self._identity_said: str | None = None
         self.last_plan_result: Plan | SolveFailure | None = None
         self._track_logged: dict[str, float] = {}
@@ -888,7 +886,6 @@ class Daemon:
                 return
             if math.isfinite(value) and value > 0.0:
                 vehicle[limit], names[limit] = value * scale, name
-        self.vehicle_limits = vehicle
         problems = limits_beyond_vehicle(planned, vehicle, names)
         for line in problems:
             self.event("limits", line)
@@ -920,13 +917,18 @@ class Daemon:
         return arming_readiness(link.telemetry, link.settings.autopilot)
 
     async def _wait_until_ready(self, timeout_s: float) -> bool:
-        """Wait until the vehicle can be armed, saying what it waits for and how long."""
+        """Wait until the vehicle can be armed, saying what it waits for and how long.
+
+        Woken by the telemetry (a new EKF status, a pre-arm text) rather than a timer; a
+        line when the reason changes, and a reminder every 10 s while it stays the same.
+        """
         link = self.link
         if link is None:
             return False
+        flavour = link.settings.autopilot
         t0 = time.monotonic()
-        said, said_at = "", -math.inf
-        async for _ in _ticks(0.25):
+        said: str | None = None
+        while True:
             r = self.readiness()
             waited = time.monotonic() - t0
             if r.ready:
@@ -936,12 +938,18 @@ class Daemon:
                 self.event("autostart", f"gave up after {waited:.0f} s (vehicle.arming_wait_s): "
                            f"still waiting for {r.waiting_for}")  # fmt: skip
                 return False
-            # A line when the reason changes, and every 10 s while it stays the same.
-            if r.waiting_for != said or time.monotonic() - said_at >= 10.0:
-                said, said_at = r.waiting_for, time.monotonic()
+            if r.waiting_for != said:
+                said = r.waiting_for
                 self.event("autostart", f"waiting {waited:.0f} s of {timeout_s:.0f} s for "
                            f"{r.waiting_for}")  # fmt: skip
-        return False
+
+            def changed(t: VehicleTelemetry, reason: str = r.waiting_for) -> bool:
+                return arming_readiness(t, flavour).waiting_for != reason
+
+            try:
+                await link.wait_for(changed, min(10.0, max(timeout_s - waited, 0.0) + 0.01))
+            except asyncio.TimeoutError:
+                said = None  # the same reason for 10 s: say it again
 
     async def _autostart(self) -> None:
         """The simulator's way in: wait until ready, guided, arm, take off. Only where allowed.
@@ -989,13 +997,6 @@ class Daemon:
             # Setpoints are streaming (READY on PX4), so OFFBOARD will be accepted.
             await asyncio.sleep(1.5)
             await self._retry("offboard", link.set_guided_mode)
-
-
-async def _ticks(period_s: float) -> AsyncIterator[None]:
-    """Yield at once, then every ``period_s`` (a polling cadence for diagnostics)."""
-    while True:
-        yield None
-        await asyncio.sleep(period_s)
 
 
 def _foxglove_channels() -> dict[str, Any]:
