@@ -383,9 +383,8 @@ def test_flight_commands_refused_unless_allowed() -> None:
 
 
 # ----------------------------------------------------------------------- gimbal
-def _pitchyaw_log(vehicle: MockVehicle) -> list[dict[str, float]]:
-    """The gimbal steering messages cinepilot sent (ArduPilot: SET_PITCHYAW; PX4, which
-    ignores that message: SET_ATTITUDE)."""
+def _gimbal_log(vehicle: MockVehicle) -> list[dict[str, float]]:
+    """The gimbal steering messages cinepilot sent (any kind: the test checks which)."""
     kinds = ("GIMBAL_MANAGER_SET_PITCHYAW", "GIMBAL_MANAGER_SET_ATTITUDE")
     return [
         dict(c.values)
@@ -435,24 +434,21 @@ def test_gimbal_control_and_pointing(flavour: Flavour) -> None:
             # The last datagram may still be on its way to the mock's thread: wait for it.
             sent = link.counters.gimbal_commands_sent - 1  # minus the configure command
             for _ in range(40):
-                if len(_pitchyaw_log(vehicle)) >= sent:
+                if len(_gimbal_log(vehicle)) >= sent:
                     break
                 await asyncio.sleep(0.05)
-            log = _pitchyaw_log(vehicle)
+            log = _gimbal_log(vehicle)
             assert log and len(log) == sent
             for values in log:
-                if flavour is Flavour.ARDUPILOT:
-                    # Angle targets, rates unset: ArduPilot ignores angles sent with rates.
-                    assert values["gimbal_device_id"] == 1  # the servo mount, instance 1
-                    assert values["pitch"] == pytest.approx(goal_pitch)
-                    assert values["yaw"] == pytest.approx(goal_yaw)
-                    assert math.isnan(values["pitch_rate"]) and math.isnan(values["yaw_rate"])
-                else:
-                    assert values["gimbal_device_id"] == 154
-                    q = [values[f"q[{i}]"] for i in range(4)]
-                    _, pitch, yaw = euler_from_quaternion(q)
-                    assert pitch == pytest.approx(goal_pitch) and yaw == pytest.approx(goal_yaw)
-                    assert math.isnan(values["angular_velocity_y"])
+                # Angle targets, rates unset (ArduPilot ignores angles sent with rates), in
+                # the one message both autopilots apply.
+                ap = flavour is Flavour.ARDUPILOT
+                assert values["gimbal_device_id"] == (1 if ap else 154)  # AP: servo mount 1
+                q = [values[f"q[{i}]"] for i in range(4)]
+                _, pitch, yaw = euler_from_quaternion(q)
+                assert pitch == pytest.approx(goal_pitch) and yaw == pytest.approx(goal_yaw)
+                assert math.isnan(values["angular_velocity_y"])
+                assert math.isnan(values["angular_velocity_z"])
             released = await link.release_gimbal_control()
             assert released.accepted
             assert vehicle.state.gimbal_primary_control == (0, 0)

@@ -735,34 +735,21 @@ class MavlinkLink(VehicleLink):
         conn = self._require_conn()
         self._checked(lambda: check_gimbal_command(command))
         s = self.settings
-        # Angle targets, earth-frame yaw, rates unset: both autopilots point a mount at an
-        # angle target directly (a servo mount at once), so the reported attitude follows
-        # the plan without a loop closed here. Rates with angles are ignored by ArduPilot
-        # and a rate-only target drifts (it is integrated on the autopilot).
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            conn.mav.gimbal_manager_set_pitchyaw_send(
-                s.target_system,
-                s.target_component,
-                _GIMBAL_EARTH_YAW,
-                self._gimbal_device_id(),
-                command.pitch_rad,
-                command.yaw_rad,
-                math.nan,
-                math.nan,
-            )
-        else:
-            # PX4 (1.16) ignores the GIMBAL_MANAGER_SET_PITCHYAW message; it applies
-            # GIMBAL_MANAGER_SET_ATTITUDE.
-            conn.mav.gimbal_manager_set_attitude_send(
-                s.target_system,
-                s.target_component,
-                _GIMBAL_EARTH_YAW,
-                self._gimbal_device_id(),
-                quaternion_from_euler(0.0, command.pitch_rad, command.yaw_rad),
-                math.nan,
-                math.nan,
-                math.nan,
-            )
+        # One message both autopilots apply: GIMBAL_MANAGER_SET_ATTITUDE, an angle target
+        # with an earth-frame yaw and the rates unset. A mount points at an angle target
+        # directly (a servo mount at once), so the reported attitude follows the plan with
+        # no loop closed here; ArduPilot ignores angles sent with rates, a rate-only target
+        # drifts, and PX4 1.16 ignores the GIMBAL_MANAGER_SET_PITCHYAW message.
+        conn.mav.gimbal_manager_set_attitude_send(
+            s.target_system,
+            s.target_component,
+            _GIMBAL_EARTH_YAW,
+            self._gimbal_device_id(),
+            quaternion_from_euler(0.0, command.pitch_rad, command.yaw_rad),
+            math.nan,
+            math.nan,
+            math.nan,
+        )
         self._bump("gimbal_commands_sent")
 
     async def set_camera_zoom_focus(

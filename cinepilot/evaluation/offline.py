@@ -126,7 +126,7 @@ def link_gimbal_targets(
     """The link's gimbal control law as the mock's gimbal takes it: (pitch, earth-frame yaw).
 
     Both flavours' links send angle targets with an earth-frame yaw and the rates unset
-    (NaN): ArduPilot GIMBAL_MANAGER_SET_PITCHYAW, PX4 GIMBAL_MANAGER_SET_ATTITUDE
+    (NaN) in GIMBAL_MANAGER_SET_ATTITUDE
     (:meth:`cinepilot.adapters.mavlink_link.MavlinkLink.set_gimbal`). The mock's ArduPilot
     takes the angles (angles win over rates), its PX4 each axis's angle with no rate
     (``sitl.vehicle.MockVehicle._set_gimbal``); the yaw is turned into the body frame at
