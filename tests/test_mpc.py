@@ -17,13 +17,16 @@ from cinepilot.control.references import (
     StepReference,
     TargetReference,
 )
-from cinepilot.control.settings import Bounds, MpcSettings, SafetyLimits
+from cinepilot.control.settings import Bounds, MpcSettings, RegularisationWeights, SafetyLimits
 from cinepilot.core import model, optics
 from cinepilot.core.camera import CameraModel, project
 from cinepilot.core.geometry import look_at
 from cinepilot.tools import bench
 
 CAMERA = CameraModel()
+#: The regularisation with neither the acceleration penalty nor the velocity damping that
+#: the defaults add (see RegularisationWeights): the cost terms on their own.
+UNDAMPED = RegularisationWeights(acceleration=1.0, velocity_match=0.0)
 TARGET = np.array([8.0, 0.0, 0.0])
 
 
@@ -76,12 +79,55 @@ def test_composition_term_alone_puts_the_point_on_its_pixel(mpc):
 def test_distance_and_rotation_terms():
     from cinepilot.core.geometry import desired_camera_rotation
 
-    mpc = CineMpc(MpcSettings(), CAMERA)
+    # The terms alone: the default velocity damping (tested below) slows an approach that
+    # only the distance term (weight 1) pulls.
+    mpc = CineMpc(MpcSettings(regularisation=UNDAMPED), CAMERA)
     want = desired_camera_rotation(0.0, math.pi, -0.2)  # front shot of a north-facing man
     step = StepReference(targets=(TargetReference("man", TARGET, 6.0, 1.0, want, 5000.0),))
     x, _ = fly(mpc, start_state(), constant_reference(mpc.horizon, step), ticks=60)
     assert np.linalg.norm(x[model.P] - TARGET) == pytest.approx(6.0, abs=0.3)
     assert np.linalg.norm(model.rotation_of(x) - want) < 0.1
+
+
+def test_velocity_damping_makes_the_camera_move_with_the_framed_targets():
+    # A man walking east at 1.2 m/s, nothing else asked: the camera picks up his velocity.
+    settings = MpcSettings()
+    mpc = CineMpc(settings, CAMERA)
+    walk = np.array([0.0, 1.2, 0.0])
+    x = start_state()
+    plan = None
+    for i in range(20):
+        now = i * settings.dt_s
+        steps = tuple(
+            StepReference(targets=(TargetReference("man", TARGET + walk * (now + k * 0.3)),))
+            for k in range(1, mpc.horizon + 1)
+        )
+        result = mpc.solve(x, HorizonReference(steps), now, plan)
+        assert isinstance(result, Plan)
+        plan = result
+        x = plan.states[1]
+    np.testing.assert_allclose(x[model.V], walk, atol=0.05)
+
+
+def test_reference_velocity_is_the_framed_targets_mean():
+    from cinepilot.control.mpc import reference_velocity
+
+    def step(t):
+        return StepReference(
+            targets=(
+                TargetReference("man", np.array([t * 1.0, 0.0, 0.0])),
+                TargetReference("woman", np.array([0.0, t * 2.0, 0.0])),
+            )
+        )
+
+    ref = HorizonReference(tuple(step(0.3 * k) for k in range(1, 6)))
+    for i in range(5):
+        np.testing.assert_allclose(reference_velocity(ref, i, 0.3), [0.5, 1.0, 0.0], atol=1e-9)
+    # Nothing framed, or a one-step horizon: damped towards a hover.
+    np.testing.assert_array_equal(
+        reference_velocity(HorizonReference((StepReference(),) * 5), 2, 0.3), 0
+    )
+    np.testing.assert_array_equal(reference_velocity(HorizonReference((step(0.3),)), 0, 0.3), 0)
 
 
 def _within(value, low, high, tol=1e-4):

@@ -363,6 +363,10 @@ class RegularisationConfig(Section):
     """Weight on the iris rate, per (1/s)^2."""
     camera_roll: Weight = _REG.camera_roll
     """Weight on the camera roll (keeps the horizon level), per sin(roll)^2."""
+    velocity_match: Weight = _REG.velocity_match
+    """Weight on the camera's velocity relative to the framed targets' mean velocity, per
+    (m/s)^2 at every step of the horizon: damps the overshoot of a short horizon (plans
+    at the acceleration limit). 0: the paper's cost."""
 
 
 class MpcConfig(Section):
@@ -605,6 +609,7 @@ class CinepilotConfig(Section):
             focus_rate=r.focus_rate,
             f_number_rate=r.f_number_rate,
             camera_roll=r.camera_roll,
+            velocity_match=r.velocity_match,
         )
 
     def to_tracker_settings(self) -> TrackerSettings:

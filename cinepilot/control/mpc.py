@@ -43,6 +43,7 @@ from cinepilot.core.camera import CameraModel
 from cinepilot.core.geometry import FloatArray, camera_pitch_sine, camera_roll_sine
 
 _FOCUS_PARAMS = 5  # near*, 1/far*, far scale, w_near, w_far
+_MOTION_PARAMS = 3  # velocity the camera is damped towards (the framed targets' mean), NED
 _TARGET_PARAMS = 15  # position (3), d*, w_d, desired rotation (9, row-major), w_R
 _POINT_PARAMS = 6  # position (3), desired pixel (2), weight
 _PATH_FIXED = 4  # speed, geofence, pitch, roll
@@ -68,6 +69,24 @@ class PinnedLens:
     f_number: float = 4.0
 
 
+def reference_velocity(reference: HorizonReference, i: int, dt_s: float) -> FloatArray:
+    """The mean velocity of the targets framed at step ``i`` (0-based) of ``reference``:
+    the finite difference of their predicted positions to the neighbouring step (the
+    predictions are the tracker's). Zero where nothing is framed or the horizon has one
+    step: the camera is damped towards a hover."""
+    steps = reference.steps
+    if len(steps) < 2:
+        return np.zeros(3)
+    j = i + 1 if i + 1 < len(steps) else i - 1
+    here = {t.target_id: np.asarray(t.position_ned_m, dtype=float) for t in steps[i].targets}
+    there = {t.target_id: np.asarray(t.position_ned_m, dtype=float) for t in steps[j].targets}
+    common = [tid for tid in here if tid in there]
+    if not common:
+        return np.zeros(3)
+    v = np.mean([there[tid] - here[tid] for tid in common], axis=0) / ((j - i) * dt_s)
+    return np.asarray(v if np.all(np.isfinite(v)) else np.zeros(3), dtype=float)
+
+
 class _Layout:
     """Offsets of the parameter vector: globals, then one block per stage k = 1..N."""
 
@@ -76,7 +95,10 @@ class _Layout:
         self.max_targets = settings.max_targets
         self.max_points = settings.max_targets * settings.max_points_per_target
         self.stage_size = (
-            _FOCUS_PARAMS + self.max_targets * _TARGET_PARAMS + self.max_points * _POINT_PARAMS
+            _FOCUS_PARAMS
+            + _MOTION_PARAMS
+            + self.max_targets * _TARGET_PARAMS
+            + self.max_points * _POINT_PARAMS
         )
         self.globals_size = model.NX + 3
         self.size = self.globals_size + self.n * self.stage_size
@@ -86,10 +108,14 @@ class _Layout:
         return self.globals_size + (k - 1) * self.stage_size
 
     def target(self, k: int, i: int) -> int:
-        return self.stage(k) + _FOCUS_PARAMS + i * _TARGET_PARAMS
+        return self.stage(k) + _FOCUS_PARAMS + _MOTION_PARAMS + i * _TARGET_PARAMS
+
+    def motion(self, k: int) -> int:
+        """Offset of stage k's reference velocity."""
+        return self.stage(k) + _FOCUS_PARAMS
 
     def point(self, k: int, j: int) -> int:
-        return self.stage(k) + _FOCUS_PARAMS + self.max_targets * _TARGET_PARAMS + j * _POINT_PARAMS
+        return self.target(k, self.max_targets) + j * _POINT_PARAMS
 
 
 class CineMpc:
@@ -158,6 +184,7 @@ class CineMpc:
                 g.append(path)
                 rows += path.shape[0]
                 dof, image, pose = self._stage_costs(xs[k], p, k)
+                reg_terms.append(self._velocity_damping(xs[k], p, k))
                 dof_terms.append(dof)
                 image_terms.append(image)
                 pose_terms.append(pose)
@@ -344,6 +371,14 @@ class CineMpc:
                 f"{library.path} does not match this problem: {solver.size_in('x0')} "
                 f"variables, expected {self._nw}; delete it to rebuild"
             )
+
+    def _velocity_damping(self, x: Any, p: Any, k: int) -> Any:
+        """The camera's velocity against the framed targets' (stage k's reference
+        velocity): without it a horizon of 1.5 s ends wherever its last image error is
+        least, at any speed, and the next plan brakes what this one sped up (a bang-bang
+        plan at the acceleration limit)."""
+        o = self._layout.motion(k)
+        return self.settings.regularisation.velocity_match * ca.sumsqr(x[model.V] - p[o : o + 3])
 
     def _regularisation(self, u: Any) -> Any:
         r = self.settings.regularisation
@@ -554,6 +589,8 @@ class CineMpc:
             inv_far = 0.0 if math.isinf(fr.far_m) else 1.0 / fr.far_m
             scale = min(fr.far_m, 4.0 * max(fr.near_m, 1.0)) ** 2
             p[o : o + 5] = [fr.near_m, inv_far, scale, fr.near_weight, fr.far_weight]
+            m = lay.motion(k)
+            p[m : m + 3] = reference_velocity(reference, k - 1, self.settings.dt_s)
             if len(step.targets) > lay.max_targets:
                 raise ValueError(
                     f"{len(step.targets)} targets, the problem was built for {lay.max_targets}"

@@ -81,6 +81,8 @@ def residuals(mpc: CineMpc, w: Any, p: Any) -> tuple[Any, list[tuple[Any, Any, f
         sq.append(ca.sqrt(p[o + 3]) * near_err)
         sq.append(ca.sqrt(p[o + 4]) * far_err)
         sq.append(ca.sqrt(reg.camera_roll) * camera_roll_sine(rot))
+        m = lay.motion(k)
+        sq.append(ca.sqrt(reg.velocity_match) * (x[model.V] - p[m : m + 3]))
         for i in range(lay.max_targets):
             t = lay.target(k, i)
             target_pos = p[t : t + 3]
@@ -229,14 +231,16 @@ class RealTimeIteration:
                 # default 1e8 leaves a complementarity residual it never gets under.
                 "inf": 1e4,
                 # Residuals of the normalised QP: HPIPM's defaults stop where the flat
-                # directions (velocities, lens rates) are still centimetres off.
+                # directions (velocities, lens rates) are still centimetres off. "speed"
+                # with 1e-8 ends on the same step as "balance" with 1e-9 (1e-12 apart on
+                # the bench's problems) in half the iterations (13 against 27, N = 5).
                 "hpipm": {
                     "iter_max": 50,
-                    "mode": "balance",
-                    "res_g_max": 1e-9,
-                    "res_b_max": 1e-9,
-                    "res_d_max": 1e-9,
-                    "res_m_max": 1e-9,
+                    "mode": "speed",
+                    "res_g_max": 1e-8,
+                    "res_b_max": 1e-8,
+                    "res_d_max": 1e-8,
+                    "res_m_max": 1e-8,
                 },
             },
         )

@@ -88,14 +88,23 @@ class SafetyLimits:
 
 @dataclass(frozen=True)
 class RegularisationWeights:
-    """Small quadratic penalties that keep the problem well posed and the motion smooth."""
+    """Quadratic penalties that keep the problem well posed and the motion smooth (none of
+    them is in the paper's cost). The acceleration and velocity-match defaults were set on
+    the closed loop (`cinepilot evaluate`, `cinepilot sim`): at 1 and 0 every plan sits at
+    the acceleration limit (a short horizon with free acceleration is bang-bang); at 100 and
+    100 the image errors of seq. 2/3/5 halve and the share of setpoints at the limit drops
+    from 0.74 to 0.24; the price is a slow approach where only a distance term of weight 1
+    (the paper's units) pulls."""
 
-    acceleration: float = 1.0
+    acceleration: float = 100.0
     gimbal_rate: float = 50.0
     focal_rate: float = 0.01
     focus_rate: float = 0.1
     f_number_rate: float = 0.1
     camera_roll: float = 2000.0
+    #: Per (m/s)^2 of the camera's velocity relative to the framed targets' mean velocity,
+    #: at every step: damps the short horizon's overshoot (not in the paper's cost).
+    velocity_match: float = 100.0
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ def motion_metrics(
     setpoints: Records,
     start_s: float | None,
     stop_s: float,
-    max_acceleration_m_s2: float,
+    acceleration_box_m_s2: Sequence[float],
     altitude_band_m: tuple[float, float],
     geofence_radius_m: float,
     home_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
@@ -55,8 +55,10 @@ def motion_metrics(
     """Roll/pitch RMS, altitude and geofence extremes, acceleration, jerk and camera rate.
 
     ``accel_at_limit_fraction``: share of the acceleration setpoints sent in the window
-    whose horizontal or vertical component is within 2 % of ``max_acceleration_m_s2``
-    (a bang-bang plan sits there). Acceleration and jerk are finite differences of the
+    with a component within 2 % of its bound in ``acceleration_box_m_s2`` (north, east,
+    down: the plan's per-axis limits, the vertical one tighter where configured) or a
+    horizontal norm within 2 % of the horizontal bound (a bang-bang plan sits there).
+    Acceleration and jerk are finite differences of the
     measured velocity, so they are what the airframe did.
     """
     flights = flown(states, start_s, stop_s)
@@ -108,9 +110,9 @@ def motion_metrics(
     ]
     if sent:
         a = np.abs(np.asarray(sent, dtype=float))
-        limit = 0.98 * max_acceleration_m_s2
+        box = 0.98 * np.asarray(acceleration_box_m_s2, dtype=float)
         horizontal = np.linalg.norm(a[:, :2], axis=1)
-        at_limit = (horizontal >= limit) | (a[:, 2] >= limit) | (a[:, :2].max(axis=1) >= limit)
+        at_limit = (horizontal >= box[0]) | np.any(a >= box, axis=1)
         out["accel_at_limit_fraction"] = round(float(np.mean(at_limit)), 4)
         out["setpoint_accel_rms_m_s2"] = _round(_rms(np.linalg.norm(a, axis=1)))
     return out

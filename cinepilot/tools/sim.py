@@ -299,7 +299,7 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
     safety = config.mpc_settings().safety
     motion = motion_metrics(
         contents.channel(ch.VEHICLE_STATE), contents.channel(ch.COMMANDS_SETPOINT), start,
-        stop, safety.max_acceleration_m_s2, (safety.altitude_m.low, safety.altitude_m.high),
+        stop, safety.acceleration_box_m_s2, (safety.altitude_m.low, safety.altitude_m.high),
         safety.geofence_radius_m,
     )  # fmt: skip
     events = contents.channel(ch.EVENTS)
