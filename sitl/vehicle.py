@@ -359,6 +359,9 @@ class MockVehicle:
         self._gimbal_pitch = AxisTarget(angle_rad=0.0)
         self._gimbal_yaw = AxisTarget(angle_rad=0.0)
         self._gimbal_yaw_earth = False
+        #: ArduPilot's earth-frame roll target of its servo mount (the roll servo takes the
+        #: vehicle's lean off it); PX4's gimbal here has no roll axis.
+        self._gimbal_roll_target = 0.0
         self._gimbal_primary = (0, 0)
         self._gimbal_secondary = (0, 0)
         self._lens = LensState()
@@ -1004,9 +1007,16 @@ class MockVehicle:
         return int(mav.MAV_RESULT_ACCEPTED)
 
     def _set_gimbal(
-        self, pitch: float, yaw: float, pitch_rate: float, yaw_rate: float, flags: int
+        self,
+        pitch: float,
+        yaw: float,
+        pitch_rate: float,
+        yaw_rate: float,
+        flags: int,
+        roll: float = 0.0,
     ) -> bool:
-        """Apply one pitch/yaw command (rad, rad/s, NaN = unset); False if ignored."""
+        """Apply one pitch/yaw command (rad, rad/s, NaN = unset) and, on ArduPilot, the
+        roll target of an attitude (its servo mount takes it); False if ignored."""
         values = (pitch, yaw, pitch_rate, yaw_rate)
         if any(math.isinf(v) for v in values):
             return False
@@ -1018,6 +1028,7 @@ class MockVehicle:
             if angles:
                 self._gimbal_pitch = AxisTarget(angle_rad=pitch)
                 self._gimbal_yaw = AxisTarget(angle_rad=yaw)
+                self._gimbal_roll_target = roll if math.isfinite(roll) else 0.0
             elif no_angles and not math.isnan(pitch_rate) and not math.isnan(yaw_rate):
                 self._gimbal_pitch = AxisTarget(rate_rad_s=pitch_rate)
                 self._gimbal_yaw = AxisTarget(rate_rad_s=yaw_rate)
@@ -1053,11 +1064,11 @@ class MockVehicle:
             ok = self._set_gimbal(msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, msg.flags)
         else:
             q = list(msg.q)
-            pitch = yaw = math.nan
+            roll = pitch = yaw = math.nan
             if all(math.isfinite(v) for v in q):
-                _, pitch, yaw = physics.euler_from_quaternion(q)
+                roll, pitch, yaw = physics.euler_from_quaternion(q)
             ok = self._set_gimbal(
-                pitch, yaw, msg.angular_velocity_y, msg.angular_velocity_z, msg.flags
+                pitch, yaw, msg.angular_velocity_y, msg.angular_velocity_z, msg.flags, roll
             )
         self._bump(gimbal_commands=int(ok), gimbal_commands_ignored=int(not ok))
 
@@ -1307,19 +1318,38 @@ class MockVehicle:
             self._gimbal_secondary[1],
         )
 
+    def _servo_demand(self) -> tuple[float, float]:
+        """ArduPilot's servo mount: the (earth-frame tilt, body-frame pan) it demands. An
+        angle target is demanded at once (AP_Mount_Servo writes it to the servos on every
+        update, no slew), clamped to the mount's range; a rate target is integrated, which
+        the gimbal state here does."""
+        g, lim = self._gimbal, self.config.gimbal
+        tilt, pan = g.pitch_rad, g.yaw_rad
+        if self._gimbal_pitch.angle_rad is not None:
+            tilt = min(max(self._gimbal_pitch.angle_rad, lim.pitch_min_rad), lim.pitch_max_rad)
+        yaw = self._gimbal_yaw.angle_rad
+        if yaw is not None:
+            body = physics.wrap_pi(yaw - self._copter.yaw_rad) if self._gimbal_yaw_earth else yaw
+            pan = min(max(body, lim.yaw_min_rad), lim.yaw_max_rad)
+        return tilt, pan
+
     def _msg_gimbal_device_status(self) -> Any:
         g = self._gimbal
         c = self._copter
         if self.config.flavour is Flavour.ARDUPILOT:
             # ArduPilot's servo mount (MNT1_TYPE 1): from the autopilot, device id 1, flags
             # ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME (44), and a quaternion of the
-            # servo angles it demands in the body frame: the earth-frame target minus the
-            # vehicle's lean, rotated into the mount's yaw (AP_Mount_Servo).
+            # servo angles it demands in the body frame: the earth-frame target (roll as
+            # sent, pitch as the mount has slewed to) minus the vehicle's lean, rotated
+            # into the mount's yaw (AP_Mount_Servo::update_angle_outputs).
             roll, pitch = physics.attitude_from_accel(c.accel_ned_m_s2, c.yaw_rad)
-            cy, sy = math.cos(-g.yaw_rad), math.sin(-g.yaw_rad)
+            tilt, pan = self._servo_demand()
+            cy, sy = math.cos(-pan), math.sin(-pan)
             lean_roll = roll * cy - pitch * sy
             lean_pitch = roll * sy + pitch * cy
-            q = physics.quaternion_from_euler(-lean_roll, g.pitch_rad - lean_pitch, g.yaw_rad)
+            q = physics.quaternion_from_euler(
+                self._gimbal_roll_target - lean_roll, tilt - lean_pitch, pan
+            )
             flags = (
                 mav.GIMBAL_DEVICE_FLAGS_ROLL_LOCK
                 | mav.GIMBAL_DEVICE_FLAGS_PITCH_LOCK

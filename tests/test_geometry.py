@@ -113,3 +113,38 @@ def test_wrap_angle():
     assert G.wrap_angle(math.pi + 0.1) == pytest.approx(-math.pi + 0.1)
     assert G.wrap_angle(-math.pi - 0.1) == pytest.approx(math.pi - 0.1)
     assert np.allclose(G.wrap_angle([0.0, 7.0]), [0.0, 7.0 - 2 * math.pi])
+
+
+def test_servo_mount_target_points_the_optical_axis_through_the_mounts_subtraction():
+    from cinepilot.core.geometry import rpy_to_rotation, servo_mount_output, servo_mount_target
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        vehicle = (rng.uniform(-0.35, 0.35), rng.uniform(-0.35, 0.35), rng.uniform(-3.1, 3.1))
+        pitch, yaw = rng.uniform(-1.3, 0.3), rng.uniform(-3.1, 3.1)
+        servo = servo_mount_output(servo_mount_target(pitch, yaw, vehicle), vehicle)
+        camera = rpy_to_rotation(*vehicle) @ rpy_to_rotation(*servo)
+        np.testing.assert_allclose(camera, rpy_to_rotation(0.0, pitch, yaw), atol=1e-9)
+        # Without a roll servo the optical axis is still exact.
+        no_roll = rpy_to_rotation(*vehicle) @ rpy_to_rotation(0.0, servo[1], servo[2])
+        np.testing.assert_allclose(no_roll[:, 0], camera[:, 0], atol=1e-9)
+    # Sent as the plain (pitch, yaw) instead, the mount's first-order subtraction leaves
+    # the axis off by about roll x sin(tilt): 0.13 x sin(0.3) = 0.038 rad, ~50 px at 50 mm.
+    vehicle = (0.13, 0.0, 0.2)
+    plain = rpy_to_rotation(*vehicle) @ rpy_to_rotation(
+        *servo_mount_output((0.0, -0.3, 0.2), vehicle)
+    )
+    off = math.acos(float(plain[:, 0] @ rpy_to_rotation(0.0, -0.3, 0.2)[:, 0]))
+    assert off == pytest.approx(0.13 * math.sin(0.3), rel=0.15)
+
+
+def test_servo_mount_output_is_ardupilots_lean_subtraction():
+    from cinepilot.core.geometry import servo_mount_output
+
+    # Level vehicle: the servo angles are the target, yaw in the body frame.
+    assert servo_mount_output((0.0, -0.3, 1.0), (0.0, 0.0, 0.4)) == pytest.approx((0.0, -0.3, 0.6))
+    # Rolled right by 0.1 with the pan straight ahead: the roll servo takes it off.
+    assert servo_mount_output((0.0, -0.3, 0.4), (0.1, 0.0, 0.4)) == pytest.approx((-0.1, -0.3, 0.0))
+    # Panned 90 deg right, the vehicle's roll is the mount's pitch.
+    out = servo_mount_output((0.0, -0.3, 0.4 + math.pi / 2), (0.1, 0.0, 0.4))
+    assert out == pytest.approx((0.0, -0.3 + 0.1, math.pi / 2))

@@ -230,6 +230,61 @@ def test_mock_ardupilot_servo_mount_reads_level_while_the_vehicle_leans() -> Non
     run(body, 60.0)
 
 
+def test_ardupilot_servo_mount_points_where_commanded_while_the_vehicle_rolls() -> None:
+    """Flying east with the camera looking north and down: the airframe rolls, and the
+    servo mount's first-order lean subtraction would turn that roll into a yaw error of
+    about roll x sin(0.3); the link's pre-compensated target cancels it."""
+    from tests.test_vehicle_link import connected, setpoint, settled, streaming
+
+    async def body() -> None:
+        async with connected(Flavour.ARDUPILOT) as (vehicle, link):
+            await settled(link)
+            await link.wait_for(lambda t: t.gimbal_frame_note is not None, 5.0)
+            assert (await link.set_guided_mode()).accepted
+            assert (await link.arm()).accepted
+            assert (await link.takeoff(5.0)).accepted
+            await link.wait_for(lambda t: t.airborne, 20.0)
+            await link.take_gimbal_control()
+            rolled: list[tuple[float, float, float, float]] = []
+
+            async def steer() -> None:
+                while True:
+                    await link.set_gimbal(GimbalCommand(0.0, -0.3, 0.0, 0.0, 0.0))
+                    await asyncio.sleep(0.05)
+
+            task = asyncio.create_task(steer())
+            try:
+                await link.wait_for(
+                    lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.3) < 0.02, 10.0
+                )
+                async with streaming(link, lambda: setpoint((0.0, 30.0, -5.0))):
+                    last = [0.0]
+
+                    def rolling() -> bool:
+                        # Held roll (changed < 0.005 rad since the last 20 ms poll): while it
+                        # swings, the mock's pan slews after its moving target for a moment.
+                        s = vehicle.state
+                        g = link.telemetry.gimbal
+                        steady = abs(s.roll_rad - last[0]) < 0.005
+                        last[0] = s.roll_rad
+                        if abs(s.roll_rad) > 0.2 and steady and g is not None:
+                            yaw = g.yaw_earth_rad or 0.0
+                            rolled.append((s.roll_rad, g.roll_rad, g.pitch_rad, yaw))
+                        return len(rolled) >= 5
+
+                    await until(rolling, 20.0, "the vehicle rolling into its acceleration")
+            finally:
+                task.cancel()
+            for vehicle_roll, roll, pitch, yaw in rolled:
+                # Uncompensated: |yaw| = 0.2..0.3 x sin(0.3) = 0.06..0.09. (While the roll
+                # swings, the mock's pan slews after its target for a moment.)
+                assert abs(yaw) < 0.02, (vehicle_roll, yaw)
+                assert pitch == pytest.approx(-0.3, abs=0.02), vehicle_roll
+                assert abs(roll) < 0.03, vehicle_roll
+
+    run(body, 60.0)
+
+
 def test_mock_px4_ignores_the_pitchyaw_message_and_follows_set_attitude() -> None:
     from tests.test_vehicle_link import connected, settled
 

@@ -424,6 +424,13 @@ def test_gimbal_control_and_pointing(flavour: Flavour) -> None:
             task = asyncio.create_task(steer())
             try:
                 await link.wait_for(on_goal, 15.0)
+                # ArduPilot's servo mount reports the angles it demands at once; the mock's
+                # gimbal then slews there.
+                await until(
+                    lambda: abs(vehicle.state.gimbal_pitch_rad - goal_pitch) < 0.05,
+                    5.0,
+                    "the mock's gimbal at the goal",
+                )
             finally:
                 task.cancel()
                 with suppress(asyncio.CancelledError):

@@ -58,6 +58,7 @@ from cinepilot.adapters.vehicle import (
     check_setpoint,
     decode_flight_mode,
     euler_from_quaternion,
+    gimbal_angle_target,
     gimbal_attitude_from_status,
     is_prearm_text,
     load_signing_key,
@@ -740,12 +741,19 @@ class MavlinkLink(VehicleLink):
         # directly (a servo mount at once), so the reported attitude follows the plan with
         # no loop closed here; ArduPilot ignores angles sent with rates, a rate-only target
         # drifts, and PX4 1.16 ignores the GIMBAL_MANAGER_SET_PITCHYAW message.
+        servo_mount = (
+            self._flavour is AutopilotFlavour.ARDUPILOT
+            and self._gimbal_frame is GimbalReportFrame.BODY
+        )
+        roll, pitch, yaw = gimbal_angle_target(
+            command, servo_mount, self._t.attitude, self._clock()
+        )
         conn.mav.gimbal_manager_set_attitude_send(
             s.target_system,
             s.target_component,
             _GIMBAL_EARTH_YAW,
             self._gimbal_device_id(),
-            quaternion_from_euler(0.0, command.pitch_rad, command.yaw_rad),
+            quaternion_from_euler(roll, pitch, yaw),
             math.nan,
             math.nan,
             math.nan,

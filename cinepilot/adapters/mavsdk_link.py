@@ -59,6 +59,7 @@ from cinepilot.adapters.vehicle import (
     check_lens,
     check_setpoint,
     decode_flight_mode,
+    gimbal_angle_target,
     gimbal_attitude_from_status,
     is_prearm_text,
     require_finite,
@@ -609,11 +610,18 @@ class MavsdkLink(VehicleLink):
         self._checked(lambda: check_gimbal_command(command))
         # Angle targets with an earth-frame yaw on both autopilots (GIMBAL_MANAGER_SET_
         # ATTITUDE, rates unset): ArduPilot and PX4 point the mount at them directly.
+        servo_mount = (
+            self._flavour is AutopilotFlavour.ARDUPILOT
+            and self._report_frame(self.settings.target_component) is GimbalReportFrame.BODY
+        )
+        roll, pitch, yaw = gimbal_angle_target(
+            command, servo_mount, self._t.attitude, self._clock()
+        )
         await gimbal.set_angles(
             self._gimbal_id,
-            0.0,
-            math.degrees(command.pitch_rad),
-            math.degrees(command.yaw_rad),
+            math.degrees(roll),
+            math.degrees(pitch),
+            math.degrees(yaw),
             GimbalMode.YAW_LOCK,
             SendMode.STREAM,
         )

@@ -785,6 +785,40 @@ def compose_body_mount(
     return geometry.rotation_to_rpy(rotation)
 
 
+#: The newest vehicle attitude the servo-mount pre-compensation uses (s): older, the
+#: vehicle has moved on and the plain target is sent.
+SERVO_MOUNT_ATTITUDE_MAX_AGE_S = 0.5
+
+
+def gimbal_angle_target(
+    command: GimbalCommand,
+    servo_mount: bool,
+    attitude: AttitudeEuler | None,
+    now_s: float,
+) -> tuple[float, float, float]:
+    """(roll, pitch, earth-frame yaw) [rad] of the GIMBAL_MANAGER_SET_ATTITUDE angle target
+    for ``command``.
+
+    A gimbal that stabilises itself takes the command's pitch and yaw as they are. ArduPilot's
+    servo mount (``servo_mount``) subtracts the vehicle's lean from the target to first
+    order only, which turns the airframe's roll into a camera yaw error of about
+    roll x sin(tilt) (0.04 rad, ~50 px at 50 mm, while following at 0.13 rad of roll): for
+    it the target is the one whose subtraction holds the camera exactly at the command
+    (:func:`geometry.servo_mount_target`), from the newest vehicle attitude."""
+    plain = (0.0, command.pitch_rad, command.yaw_rad)
+    if (
+        not servo_mount
+        or attitude is None
+        or not (0.0 <= now_s - attitude.received_s <= SERVO_MOUNT_ATTITUDE_MAX_AGE_S)
+    ):
+        return plain
+    vehicle = (attitude.roll_rad, attitude.pitch_rad, attitude.yaw_rad)
+    if not all(math.isfinite(v) for v in vehicle):
+        return plain
+    target = geometry.servo_mount_target(command.pitch_rad, command.yaw_rad, vehicle)
+    return target if all(math.isfinite(v) for v in target) else plain
+
+
 class GimbalReportFrame(enum.Enum):
     """How a GIMBAL_DEVICE_ATTITUDE_STATUS quaternion is to be read.
 

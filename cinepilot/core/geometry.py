@@ -249,3 +249,42 @@ def world_to_camera(rotation: Any, camera_ned_m: Any, point_ned_m: Any) -> Any:
 def body_to_world(rotation_frd: Any, origin_ned_m: Any, offset_frd_m: Any) -> Any:
     """World position of a point given in a body's FRD frame (e.g. a target's nose)."""
     return origin_ned_m + rotation_frd @ offset_frd_m
+
+
+def servo_mount_output(
+    target_rpy_rad: tuple[float, float, float], vehicle_rpy_rad: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """Body-frame servo angles (roll, tilt, pan) [rad] a stabilising servo mount drives for
+    an angle target with earth-frame roll and pitch and an earth-frame yaw, the way
+    ArduPilot's servo mount does it (AP_Mount_Servo::update_angle_outputs): pan is the
+    target yaw less the vehicle's; roll and tilt are the targets less the vehicle's lean,
+    the lean rotated into the pan. First order only: the camera, the vehicle's rotation
+    followed by these angles, is off the target by about roll x sin(tilt) in yaw."""
+    t_roll, t_pitch, t_yaw = target_rpy_rad
+    pan = float(wrap_angle(t_yaw - vehicle_rpy_rad[2]))
+    lean_roll, lean_pitch = _lean_in_pan(vehicle_rpy_rad, pan)
+    return t_roll - lean_roll, t_pitch - lean_pitch, pan
+
+
+def _lean_in_pan(
+    vehicle_rpy_rad: tuple[float, float, float], pan_rad: float
+) -> tuple[float, float]:
+    """The vehicle's (roll, pitch) rotated by -pan: the lean about the mount's own axes."""
+    c, s = math.cos(-pan_rad), math.sin(-pan_rad)
+    roll, pitch = vehicle_rpy_rad[0], vehicle_rpy_rad[1]
+    return roll * c - pitch * s, roll * s + pitch * c
+
+
+def servo_mount_target(
+    pitch_rad: float, yaw_rad: float, vehicle_rpy_rad: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """The angle target (roll, pitch, earth-frame yaw) [rad] for which a servo mount
+    (:func:`servo_mount_output`) on a vehicle at ``vehicle_rpy_rad`` holds the camera at
+    exactly (roll 0, ``pitch_rad``, ``yaw_rad``): the servo angles of that camera in the
+    body frame, plus the lean the mount will take off again. The optical axis does not
+    depend on the roll servo, so a mount without one still points exactly."""
+    r_v = np.asarray(rpy_to_rotation(*vehicle_rpy_rad), dtype=float)
+    r_c = np.asarray(rpy_to_rotation(0.0, pitch_rad, yaw_rad), dtype=float)
+    roll, tilt, pan = rotation_to_rpy(r_v.T @ r_c)
+    lean_roll, lean_pitch = _lean_in_pan(vehicle_rpy_rad, pan)
+    return roll + lean_roll, tilt + lean_pitch, float(wrap_angle(pan + vehicle_rpy_rad[2]))
