@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from cinepilot.core.geometry import servo_mount_output
 from sitl import physics
 from sitl.physics import (
     AxisTarget,
@@ -1344,11 +1345,10 @@ class MockVehicle:
             # into the mount's yaw (AP_Mount_Servo::update_angle_outputs).
             roll, pitch = physics.attitude_from_accel(c.accel_ned_m_s2, c.yaw_rad)
             tilt, pan = self._servo_demand()
-            cy, sy = math.cos(-pan), math.sin(-pan)
-            lean_roll = roll * cy - pitch * sy
-            lean_pitch = roll * sy + pitch * cy
             q = physics.quaternion_from_euler(
-                self._gimbal_roll_target - lean_roll, tilt - lean_pitch, pan
+                *servo_mount_output(
+                    (self._gimbal_roll_target, tilt, pan + c.yaw_rad), (roll, pitch, c.yaw_rad)
+                )
             )
             flags = (
                 mav.GIMBAL_DEVICE_FLAGS_ROLL_LOCK

@@ -10,8 +10,10 @@ off after arming.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import math
+from collections.abc import AsyncIterator
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -24,6 +26,7 @@ from cinepilot.adapters.vehicle import (
     LinkSettings,
     LocalPositionNed,
     SysStatus,
+    VehicleLink,
     VehicleTelemetry,
     arming_readiness,
     compose_body_mount,
@@ -183,6 +186,33 @@ def test_mock_ardupilot_refuses_guided_arm_until_the_ekf_uses_gps() -> None:
     run(body, 40.0)
 
 
+@contextlib.asynccontextmanager
+async def airborne_camera_north_down(link: VehicleLink) -> AsyncIterator[None]:
+    """Take off in GUIDED and keep the camera commanded north, 0.3 rad down, at 20 Hz
+    (until it reports there before yielding, and while the body runs)."""
+    assert (await link.set_guided_mode()).accepted
+    assert (await link.arm()).accepted
+    assert (await link.takeoff(5.0)).accepted
+    await link.wait_for(lambda t: t.airborne, 20.0)
+    await link.take_gimbal_control()
+
+    async def steer() -> None:
+        while True:
+            await link.set_gimbal(GimbalCommand(0.0, -0.3, 0.0, 0.0, 0.0))
+            await asyncio.sleep(0.05)
+
+    task = asyncio.create_task(steer())
+    try:
+        await link.wait_for(
+            lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.3) < 0.02, 10.0
+        )
+        yield
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
 def test_mock_ardupilot_servo_mount_reads_level_while_the_vehicle_leans() -> None:
     from tests.test_vehicle_link import connected, setpoint, settled, streaming
 
@@ -191,36 +221,18 @@ def test_mock_ardupilot_servo_mount_reads_level_while_the_vehicle_leans() -> Non
             await settled(link)
             t = await link.wait_for(lambda t: t.gimbal_frame_note is not None, 5.0)
             assert t.gimbal_frame_note is not None and "MNT1_TYPE 1" in t.gimbal_frame_note
-            assert (await link.set_guided_mode()).accepted
-            assert (await link.arm()).accepted
-            assert (await link.takeoff(5.0)).accepted
-            await link.wait_for(lambda t: t.airborne, 20.0)
-            await link.take_gimbal_control()
             goal = (30.0, 0.0, -5.0)
             leaning: list[tuple[float, float, float]] = []
+            async with airborne_camera_north_down(link), streaming(link, lambda: setpoint(goal)):
 
-            async def steer() -> None:
-                while True:
-                    await link.set_gimbal(GimbalCommand(0.0, -0.3, 0.0, 0.0, 0.0))
-                    await asyncio.sleep(0.05)
+                def tilted() -> bool:
+                    s = vehicle.state
+                    g = link.telemetry.gimbal
+                    if abs(s.pitch_rad) > 0.15 and g is not None:
+                        leaning.append((s.pitch_rad, g.pitch_rad, g.roll_rad))
+                    return len(leaning) >= 5
 
-            task = asyncio.create_task(steer())
-            try:
-                await link.wait_for(
-                    lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.3) < 0.02, 10.0
-                )
-                async with streaming(link, lambda: setpoint(goal)):
-
-                    def tilted() -> bool:
-                        s = vehicle.state
-                        g = link.telemetry.gimbal
-                        if abs(s.pitch_rad) > 0.15 and g is not None:
-                            leaning.append((s.pitch_rad, g.pitch_rad, g.roll_rad))
-                        return len(leaning) >= 5
-
-                    await until(tilted, 20.0, "the vehicle leaning into its acceleration")
-            finally:
-                task.cancel()
+                await until(tilted, 20.0, "the vehicle leaning into its acceleration")
             for vehicle_pitch, camera_pitch, camera_roll in leaning:
                 # The raw report holds the servo angle (-0.3 minus the lean); read right, the
                 # camera is where it was pointed, not tilted with the airframe.
@@ -240,41 +252,26 @@ def test_ardupilot_servo_mount_points_where_commanded_while_the_vehicle_rolls() 
         async with connected(Flavour.ARDUPILOT) as (vehicle, link):
             await settled(link)
             await link.wait_for(lambda t: t.gimbal_frame_note is not None, 5.0)
-            assert (await link.set_guided_mode()).accepted
-            assert (await link.arm()).accepted
-            assert (await link.takeoff(5.0)).accepted
-            await link.wait_for(lambda t: t.airborne, 20.0)
-            await link.take_gimbal_control()
             rolled: list[tuple[float, float, float, float]] = []
+            async with (
+                airborne_camera_north_down(link),
+                streaming(link, lambda: setpoint((0.0, 30.0, -5.0))),
+            ):
+                last = [0.0]
 
-            async def steer() -> None:
-                while True:
-                    await link.set_gimbal(GimbalCommand(0.0, -0.3, 0.0, 0.0, 0.0))
-                    await asyncio.sleep(0.05)
+                def rolling() -> bool:
+                    # Held roll (changed < 0.005 rad since the last 20 ms poll): while it
+                    # swings, the mock's pan slews after its moving target for a moment.
+                    s = vehicle.state
+                    g = link.telemetry.gimbal
+                    steady = abs(s.roll_rad - last[0]) < 0.005
+                    last[0] = s.roll_rad
+                    if abs(s.roll_rad) > 0.2 and steady and g is not None:
+                        yaw = g.yaw_earth_rad or 0.0
+                        rolled.append((s.roll_rad, g.roll_rad, g.pitch_rad, yaw))
+                    return len(rolled) >= 5
 
-            task = asyncio.create_task(steer())
-            try:
-                await link.wait_for(
-                    lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.3) < 0.02, 10.0
-                )
-                async with streaming(link, lambda: setpoint((0.0, 30.0, -5.0))):
-                    last = [0.0]
-
-                    def rolling() -> bool:
-                        # Held roll (changed < 0.005 rad since the last 20 ms poll): while it
-                        # swings, the mock's pan slews after its moving target for a moment.
-                        s = vehicle.state
-                        g = link.telemetry.gimbal
-                        steady = abs(s.roll_rad - last[0]) < 0.005
-                        last[0] = s.roll_rad
-                        if abs(s.roll_rad) > 0.2 and steady and g is not None:
-                            yaw = g.yaw_earth_rad or 0.0
-                            rolled.append((s.roll_rad, g.roll_rad, g.pitch_rad, yaw))
-                        return len(rolled) >= 5
-
-                    await until(rolling, 20.0, "the vehicle rolling into its acceleration")
-            finally:
-                task.cancel()
+                await until(rolling, 20.0, "the vehicle rolling into its acceleration")
             for vehicle_roll, roll, pitch, yaw in rolled:
                 # Uncompensated: |yaw| = 0.2..0.3 x sin(0.3) = 0.06..0.09. (While the roll
                 # swings, the mock's pan slews after its target for a moment.)
