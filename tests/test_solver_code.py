@@ -60,6 +60,30 @@ def test_compiled_interpreted_and_rti_give_the_same_plan():
     np.testing.assert_allclose(c.inputs, a.inputs, atol=1e-2)
 
 
+def test_rti_takes_its_iterations_towards_the_next_ticks_optimum():
+    # The next tick: the vehicle where the plan put it, the targets 0.3 s on. One
+    # Gauss-Newton step from the shifted plan is feasible but not the optimum; the
+    # iterations a tick is given must carry on towards it (an iterate that merely meets
+    # the constraints is not the end of the iteration).
+    settings = MpcSettings(tolerance=1e-8, rescue_solver=None)
+    full = CineMpc(settings, CAMERA)
+    x, ref = _problem(settings)
+    a = _plan(full.solve(x, ref, 0.0))
+    x1 = a.states[1]
+    ref1 = bench.reference_for(5, x1, 0.3, 5, 0.3, np.random.default_rng(12))
+    best = _plan(full.solve(x1, ref1, 0.3, warm_start=a))
+    errors = {}
+    for steps in (1, 10):
+        rti = CineMpc(replace(settings, mode="rti", rti_iterations=steps), CAMERA)
+        plan = _plan(rti.solve(x1, ref1, 0.3, warm_start=a))
+        assert plan.stats is not None and plan.stats.solver == "fatrop:rti"
+        errors[steps] = float(np.max(np.abs(plan.inputs - best.inputs)))
+        if steps == 10:
+            assert 1 < plan.stats.iterations <= 10
+    assert errors[10] < 0.05 * errors[1]
+    assert errors[10] < 0.05
+
+
 def test_compiled_cache_is_reused_and_invalidated_by_the_shape(tmp_path):
     first = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
     assert first.library is not None and first.library.built

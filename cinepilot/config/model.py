@@ -399,6 +399,10 @@ class MpcConfig(Section):
     """Solver iterations per tick in the 'rti' mode."""
     rotation_norm_smoothing: PositiveReal = Field(default=_MPC.rotation_norm_smoothing, le=1.0)
     """Pseudo-Huber smoothing of the rotation error norm (dimensionless)."""
+    image_huber_px: NonNegativeReal = Field(default=_MPC.image_huber_px or 0.0, le=10_000.0)
+    """Pseudo-Huber scale of the image error, pixels: quadratic (as the paper) within it,
+    linear beyond, so a point far from its place pulls with a bounded force; 0: the
+    paper's quadratic everywhere."""
     max_points_per_target: StrictInt | None = Field(default=None, ge=1, le=16)
     """Image-point slots per target; default: the most the shot script uses. Raise it to
     accept run-time scripts that frame more points."""

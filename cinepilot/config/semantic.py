@@ -481,6 +481,7 @@ class _Checker:
                 max_targets=len(config.targets),
                 max_points_per_target=slots if slots is not None else needed,
                 rotation_norm_smoothing=m.rotation_norm_smoothing,
+                image_huber_px=m.image_huber_px or None,
                 regularisation=config.regularisation_weights(),
                 lens=config.lens_limits(),
                 safety=config.safety_limits(),

@@ -311,6 +311,7 @@ class CineMpc:
             "max_targets": s.max_targets,
             "max_points_per_target": s.max_points_per_target,
             "rotation_norm_smoothing": s.rotation_norm_smoothing,
+            "image_huber_px": s.image_huber_px,
             "regularisation": asdict(s.regularisation),
             "camera": asdict(self.camera),
             "nw": self._nw,
@@ -426,6 +427,7 @@ class CineMpc:
                 p[q : q + 3],
                 p[q + 3 : q + 5],
                 p[q + 5],
+                s.image_huber_px,
             )
         return dof, image, pose
 

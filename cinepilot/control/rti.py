@@ -94,7 +94,11 @@ def residuals(mpc: CineMpc, w: Any, p: Any) -> tuple[Any, list[tuple[Any, Any, f
             e = costs.image_point_error_px(
                 mpc.camera, rot, pos, f_mm, p[q : q + 3], p[q + 3 : q + 5]
             )
-            sq.append(ca.sqrt(p[q + 5]) * e)
+            if s.image_huber_px is None:
+                sq.append(ca.sqrt(p[q + 5]) * e)
+            else:
+                d = s.image_huber_px
+                huber.append((e, 2.0 * d * p[q + 5], d))
     return ca.vertcat(*sq), huber
 
 
@@ -116,9 +120,13 @@ def qp_function(mpc: CineMpc) -> ca.Function:
     for e, weight, eps in huber:
         je = ca.jacobian(e, w)
         s = ca.sqrt(ca.sumsqr(e) + eps * eps)
-        # Hessian of w (|e|_eps - eps) in e: w (I/s - e e'/s^3), positive semidefinite.
-        d2 = weight * (ca.SX.eye(e.shape[0]) / s - ca.mtimes(e, e.T) / s**3)
-        h += ca.mtimes([je.T, d2, je])
+        # Curvature of w (|e|_eps - eps) in e: w I / s, the iteratively reweighted least
+        # squares majoriser, not the exact w (I/s - e e'/s^3): far from zero (|e| >> eps)
+        # the exact one is flat along e (the cost is linear there), and a Gauss-Newton step
+        # along a flat direction is bounded by nothing but the other terms (measured: the
+        # image error's pseudo-Huber diverged in two steps). w I / s lies above the cost
+        # along every direction, so each step descends.
+        h += (weight / s) * ca.mtimes(je.T, je)
     h += _LEVENBERG * ca.SX.eye(w.shape[0])
     grad = ca.gradient(nlp["f"], w)
     # HPIPM reads each stage's dynamics rows as A x_k + B u_k - x_{k+1}: ours are
@@ -255,14 +263,18 @@ class RealTimeIteration:
         ubg: FloatArray,
         steps: int,
         tol: float,
+        step_tol: float = 1e-3,
     ) -> RtiResult:
-        """Up to ``steps`` Gauss-Newton steps from ``w0``, stopping at the first iterate
-        that meets every bound and constraint within ``tol`` (``feasible``)."""
+        """Up to ``steps`` Gauss-Newton steps from ``w0``; stops early at an iterate that
+        meets every bound and constraint within ``tol`` (``feasible``) once the step that
+        led to it is below ``step_tol`` in every variable (converged). After ``steps``,
+        the last iterate is returned, ``feasible`` if it meets the constraints."""
         w = w0.copy()
         neg = self._sign < 0
         lo = np.where(neg, -ubg, lbg)
         hi = np.where(neg, -lbg, ubg)
         g = np.zeros(0)
+        feasible = False
         for done in range(1, steps + 1):
             h, grad, g_dm, jg = self._fn(w, p)
             g = np.asarray(g_dm, dtype=float).reshape(-1)
@@ -277,9 +289,10 @@ class RealTimeIteration:
             w = np.asarray(self._rollout(w + dw), dtype=float).reshape(-1)
             # The NLP's own constraint vector (not negated): the plan must meet it.
             g = np.asarray(self._g(w, p), dtype=float).reshape(-1)
-            if _within(w, g, lbw, ubw, lbg, ubg, tol):
+            feasible = _within(w, g, lbw, ubw, lbg, ubg, tol)
+            if feasible and float(np.max(np.abs(dw))) <= step_tol:
                 return RtiResult(w, g, done, qp_ok=True, feasible=True)
-        return RtiResult(w, g, steps, qp_ok=True, feasible=False)
+        return RtiResult(w, g, steps, qp_ok=True, feasible=feasible)
 
 
 def _within(

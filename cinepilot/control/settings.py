@@ -142,8 +142,17 @@ class MpcSettings:
     max_targets: int = 2
     max_points_per_target: int = 3
     #: Pseudo-Huber smoothing of the Frobenius rotation error (SPEC: the plain norm is not
-    #: differentiable at zero): sqrt(e^2 + eps^2) - eps.
-    rotation_norm_smoothing: float = 0.05
+    #: differentiable at zero): sqrt(e^2 + eps^2) - eps, quadratic within eps (0.3: about
+    #: 12 degrees), the paper's norm beyond. At 0.05 the term's curvature at its optimum
+    #: (weight / eps, 2e5 for seq. 2's 10000) made the closed loop chatter between the
+    #: acceleration limits while a target walked straight (`cinepilot evaluate`: 40 % of
+    #: the plans of seq. 2's second half at the limit; none at 0.3).
+    rotation_norm_smoothing: float = 0.3
+    #: Pseudo-Huber scale of the image error, pixels (costs.image_cost): the paper's
+    #: quadratic within it, linear beyond, so that a point far from its place (a new shot,
+    #: an engagement) pulls with a bounded force instead of driving the plan to its
+    #: acceleration limit. None: quadratic everywhere.
+    image_huber_px: float | None = 15.0
     regularisation: RegularisationWeights = field(default_factory=RegularisationWeights)
     lens: LensLimits = field(default_factory=LensLimits)
     safety: SafetyLimits = field(default_factory=SafetyLimits)
@@ -159,5 +168,12 @@ class MpcSettings:
             raise SettingsError(f"mode must be 'full' or 'rti', got {self.mode!r}")
         if not (1 <= self.rti_iterations <= 50):
             raise SettingsError(f"rti_iterations must be in [1, 50], got {self.rti_iterations}")
+        h = self.image_huber_px
+        if h is not None and not (math.isfinite(h) and h > 0.0):
+            raise SettingsError(f"image_huber_px must be positive (or None), got {h}")
+        if not (math.isfinite(self.rotation_norm_smoothing) and self.rotation_norm_smoothing > 0):
+            raise SettingsError(
+                f"rotation_norm_smoothing must be positive, got {self.rotation_norm_smoothing}"
+            )
         if self.max_targets < 1 or self.max_points_per_target < 1:
             raise SettingsError("max_targets and max_points_per_target must be >= 1")

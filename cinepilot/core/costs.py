@@ -82,12 +82,26 @@ def image_cost(
     point_ned_m: Any,
     desired_px: Any,
     weight: Any,
+    huber_px: float | None = None,
 ) -> Any:
-    """One point's share of J_im: ``w |e|^2`` in pixels squared (see the error above)."""
+    """One point's share of J_im: ``w |e|^2`` in pixels squared (see the error above).
+
+    With ``huber_px`` = delta, the pseudo-Huber ``w 2 delta (sqrt(|e|^2 + delta^2) - delta)``:
+    the same as ``w |e|^2`` to second order, but growing only linearly beyond ``delta``,
+    so that a point far from its place pulls the camera with a bounded force.
+    """
     e = image_point_error_px(
         camera, rotation, camera_ned_m, focal_length_mm, point_ned_m, desired_px
     )
-    return weight * B.sum_squares(e)
+    return weight * pseudo_huber(B.sum_squares(e), huber_px)
+
+
+def pseudo_huber(e2: Any, delta: float | None) -> Any:
+    """``2 delta (sqrt(e2 + delta^2) - delta)``: ``e2`` near zero, ``2 delta |e|`` far off;
+    ``e2`` itself when ``delta`` is None."""
+    if delta is None:
+        return e2
+    return 2.0 * delta * (B.sqrt(e2 + delta * delta) - delta)
 
 
 def projection_error_px(
