@@ -42,7 +42,7 @@ def _plan(result: object) -> Plan:
 
 
 def test_compiled_interpreted_and_rti_give_the_same_plan():
-    settings = MpcSettings(tolerance=1e-8, rescue_solver=None)
+    settings = MpcSettings(tolerance=1e-8, rescue_solver=None, mode="full")
     compiled = CineMpc(settings, CAMERA)
     interpreted = CineMpc(replace(settings, compiled=False), CAMERA)
     rti = CineMpc(replace(settings, mode="rti", rti_iterations=20), CAMERA)
@@ -65,7 +65,7 @@ def test_rti_takes_its_iterations_towards_the_next_ticks_optimum():
     # Gauss-Newton step from the shifted plan is feasible but not the optimum; the
     # iterations a tick is given must carry on towards it (an iterate that merely meets
     # the constraints is not the end of the iteration).
-    settings = MpcSettings(tolerance=1e-8, rescue_solver=None)
+    settings = MpcSettings(tolerance=1e-8, rescue_solver=None, mode="full")
     full = CineMpc(settings, CAMERA)
     x, ref = _problem(settings)
     a = _plan(full.solve(x, ref, 0.0))
@@ -189,9 +189,9 @@ def test_rti_mode_is_a_validated_config_key():
 
     text = shipped_config_path("paper").read_text()
     assert 'solver = "fatrop"' in text
-    rti = parse_config(text.replace('solver = "fatrop"', 'solver = "fatrop"\nmode = "rti"'))
-    assert rti.mpc_settings().mode == "rti"
-    assert parse_config(text).mpc_settings().mode == "full"
+    full = parse_config(text.replace('solver = "fatrop"', 'solver = "fatrop"\nmode = "full"'))
+    assert full.mpc_settings().mode == "full"
+    assert parse_config(text).mpc_settings().mode == "rti"  # the default
     with pytest.raises(ConfigError) as info:
         parse_config(text.replace('solver = "fatrop"', 'solver = "fatrop"\nmode = "fast"'))
     assert info.value.issues[0].path == "mpc.mode"

@@ -393,8 +393,9 @@ class MpcConfig(Section):
     and cache the library ($XDG_CACHE_HOME/cinepilot, the unit's CacheDirectory=); without
     a compiler the interpreted functions are used (said once at start)."""
     mode: Literal["full", "rti"] = _MPC.mode
-    """'full': solve to convergence every tick (default). 'rti': real-time iteration, at
-    most rti_iterations solver iterations per tick from the shifted previous plan."""
+    """'rti' (default): real-time iteration, at most rti_iterations Gauss-Newton steps per
+    tick from the shifted previous plan, the full solve where they end infeasible (and on
+    a cold start). 'full': solve to convergence every tick."""
     rti_iterations: StrictInt = Field(default=_MPC.rti_iterations, ge=1, le=50)
     """Solver iterations per tick in the 'rti' mode."""
     rotation_norm_smoothing: PositiveReal = Field(default=_MPC.rotation_norm_smoothing, le=1.0)

@@ -135,7 +135,10 @@ class MpcSettings:
     #: and load them from the cache afterwards (cinepilot.control.codegen). Without a
     #: compiler the interpreted functions are used.
     compiled: bool = True
-    mode: SolveMode = "full"
+    #: The default since the measurements of issue 10: on `cinepilot evaluate` its shots
+    #: are as good as the full solve's (image px 4.2/11.4/20.8 against 4.3/13.9/20.9) and
+    #: on the bench its tail is ten times shorter (N = 5 p99 7.4 ms against 75 ms).
+    mode: SolveMode = "rti"
     #: Solver iterations per tick in the "rti" mode (warm-started ticks only; a cold start
     #: is always solved in full).
     rti_iterations: int = 3
