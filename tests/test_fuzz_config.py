@@ -304,9 +304,11 @@ def check_parse(text: str, data: dict[str, Any] | None = None) -> CinepilotConfi
             assert isinstance(issue.path, str) and issue.path, issue
             assert isinstance(issue.message, str) and issue.message.strip(), issue
             assert isinstance(issue.value, str), issue
-            head = issue.path.split(".")[0].split("[")[0]
+            # "targets[0].x" names the table "targets"; a key that itself holds "[" (the
+            # fuzzer writes such keys, quoted) is named as it is.
+            first = issue.path.split(".")[0]
             known = {*TOP_LEVEL_KEYS, "(syntax)"} | set(data)
-            assert head in known, issue
+            assert first in known or first.split("[")[0] in known, issue
             assert str(issue) in str(exc)
         event(f"rejected ({'syntax' if exc.issues[0].path == '(syntax)' else 'schema'})")
         return None
