@@ -84,6 +84,28 @@ def test_rti_takes_its_iterations_towards_the_next_ticks_optimum():
     assert errors[10] < 0.05
 
 
+@pytest.mark.parametrize("mode", ["rti", "full"])
+def test_warm_up_repeats_the_last_solve_without_changing_the_next(mode):
+    settings = MpcSettings(mode=mode)
+    x, ref = _problem(settings)
+    plain, warmed = CineMpc(settings, CAMERA), CineMpc(settings, CAMERA)
+    assert not warmed.warm_up()  # nothing solved yet
+    plans = []
+    for mpc, warm in ((plain, False), (warmed, True)):
+        a = _plan(mpc.solve(x, ref, 0.0))
+        x1 = a.states[1]
+        ref1 = bench.reference_for(5, x1, 0.3, 5, 0.3, np.random.default_rng(12))
+        b = _plan(mpc.solve(x1, ref1, 0.3, warm_start=a))
+        if warm:
+            assert mpc.warm_up() and mpc.warm_up()
+        c = mpc.solve(b.states[1], ref1, 0.6, warm_start=b)
+        plans.append(_plan(c))
+    np.testing.assert_array_equal(plans[0].inputs, plans[1].inputs)
+    np.testing.assert_array_equal(plans[0].states, plans[1].states)
+    warmed.forget()
+    assert not warmed.warm_up()
+
+
 def test_compiled_cache_is_reused_and_invalidated_by_the_shape(tmp_path):
     first = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
     assert first.library is not None and first.library.built

@@ -295,6 +295,8 @@ class CineMpc:
         self._last_iterate: Plan | None = None
         #: Ticks left on which the rescue solver goes first (see solve()).
         self._rescue_first = 0
+        #: The last solve's first call, for warm_up().
+        self._warm_up_call: Callable[[], object] | None = None
         self._build_bounds_template()
 
     def fingerprint(self, plugin: str | None = None) -> dict[str, object]:
@@ -543,6 +545,7 @@ class CineMpc:
         only from what it is given."""
         self._last_iterate = None
         self._rescue_first = 0
+        self._warm_up_call = None
 
     def initial_guess(self, x0: FloatArray, warm_start: Plan | None, now_s: float) -> FloatArray:
         """Stage-ordered guess: the previous plan shifted to ``now_s``, else a rollout of
@@ -701,6 +704,13 @@ class CineMpc:
         stats: SolveStats | None = None
         rti_iterations = 0
         if self._rti is not None and guess is not None:
+            rti, steps = self._rti, s.rti_iterations
+            self._warm_up_call = lambda: rti.iterate(
+                w0, p, lbw, ubw, lbg, ubg, steps, _RTI_FEASIBILITY
+            )
+        else:
+            self._warm_up_call = lambda: solver(**args)
+        if self._rti is not None and guess is not None:
             # Real-time iteration (rti.py): a few Gauss-Newton SQP steps from the shifted
             # previous solution; the iterate is flown when it meets every constraint.
             # Otherwise (and on a cold start, with nothing to iterate from) the full solve
@@ -802,6 +812,22 @@ class CineMpc:
             stats=stats,
             kind="mpc",
         )
+
+    def warm_up(self) -> bool:
+        """Repeat the last solve's first call (the RTI iterations, or the full solve) and
+        discard its result: nothing this object keeps changes, the next solve is the same.
+        For a process that sleeps between ticks: after ~0.3 s idle the same solve takes
+        twice as long here (cold caches, the CPU's wake-up), so calling this just before
+        the next tick is due keeps the tick's own solve fast. False: nothing to repeat yet
+        or the call raised."""
+        call = self._warm_up_call
+        if call is None:
+            return False
+        try:
+            call()
+        except RuntimeError:
+            return False
+        return True
 
     # A state already outside a limit (the vehicle lags its setpoints: it sinks below the
     # altitude floor the plan keeps, overshoots the speed limit) makes the stage-k limits

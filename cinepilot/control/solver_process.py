@@ -43,6 +43,9 @@ from cinepilot.core import model
 from cinepilot.core.camera import CameraModel
 from cinepilot.core.geometry import FloatArray
 
+#: How long before the next tick is due the idle child warms its solver up, seconds.
+WARM_UP_LEAD_S = 0.03
+
 
 class SolverProcessError(RuntimeError):
     """The solver process could not be started or did not build its problem."""
@@ -90,13 +93,30 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
     from cinepilot.control.problems import ProblemRecorder
 
     recorder = ProblemRecorder.from_environment(spec.settings)
+    last_request: float | None = None
+    last_solve_s = 0.0
     while True:
+        if last_request is not None:
+            # Idle until just before the next tick is due, then repeat the last solve
+            # (CineMpc.warm_up): measured on the daemon's own problems, a solve after
+            # 0.28 s of sleep takes p50 6.5 / p99 11.8 ms, with this 5.0 / 7.9 ms, back
+            # to back 3.5 / 4.9 ms. A request that comes early is served at once.
+            wait = last_request + spec.settings.dt_s - WARM_UP_LEAD_S - time.monotonic()
+            try:
+                due = wait <= 0.0 or conn.poll(wait)
+            except (EOFError, OSError):
+                return
+            # Only a call that ends well before the tick (a long cold solve repeated
+            # would delay the very solve it warms up for).
+            if not due and last_solve_s < 0.5 * WARM_UP_LEAD_S:
+                mpc.warm_up()
         try:
             req = conn.recv()
         except (EOFError, OSError):
             return
         if req is None:
             return
+        last_request = time.monotonic()
         result = mpc.solve(
             req.state,
             req.reference,
@@ -105,6 +125,7 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
             home_ned_m=req.home_ned_m,
             time_budget_s=req.time_budget_s,
         )
+        last_solve_s = time.monotonic() - last_request
         try:
             conn.send(result)
         except (BrokenPipeError, OSError):
