@@ -100,6 +100,8 @@ class DaemonOptions:
 
 #: Seconds between two ``progress`` events (script time, sequence, state, last solve).
 PROGRESS_PERIOD_S = 2.0
+#: MPC ticks start this long before a setpoint tick (see Daemon.plan_lead_s).
+PLAN_LEAD_S = 0.025
 
 
 class DaemonError(RuntimeError):
@@ -216,8 +218,10 @@ class Daemon:
                 f"target distance >= {planned.min_target_distance_m:.1f} m; the clamp holds the "
                 "limits themselves, with a braking envelope"))  # fmt: skip
             self._spawn(self._input_loop())
-            self._spawn(self._mpc_loop())
-            self._spawn(self._stream_loop())
+            # One clock for both loops: their phase is what sets the plan's latency.
+            epoch = loop.time()
+            self._spawn(self._mpc_loop(epoch))
+            self._spawn(self._stream_loop(epoch))
             self._spawn(self._status_loop())
             if self.config.foxglove.listen is not None or self.config.foxglove.log_scene:
                 from cinepilot.daemon.foxglove_live import FoxgloveOutput
@@ -505,15 +509,20 @@ class Daemon:
         )
 
     # ----------------------------------------------------------------------------- mpc
-    async def _mpc_loop(self) -> None:
+    async def _mpc_loop(self, epoch: float) -> None:
+        """An MPC tick every dt, ``plan_lead_s`` before a setpoint tick: a plan solved in
+        less than that reaches the vehicle with that setpoint (on the same phase as the
+        stream, as before, every plan waited a whole stream period: measured snapshot ->
+        first setpoint of the plan p50 51 / p99 53 ms for a 6 ms solve)."""
         loop = asyncio.get_running_loop()
         dt = self.settings.dt_s
-        next_t = loop.time()
+        next_t = epoch - self.plan_lead_s
         while True:
             next_t += dt
             await asyncio.sleep(max(0.0, next_t - loop.time()))
             if loop.time() - next_t > dt:
-                next_t = loop.time()  # fell behind (a long solve): do not burst
+                # Fell behind (a long solve): do not burst; keep the phase.
+                next_t += dt * math.floor((loop.time() - next_t) / dt)
             snap = self._state()
             # On the ground the altitude floor makes every plan infeasible: nothing to solve.
             if snap is None or self.mpc is None or not self._airborne():
@@ -583,15 +592,21 @@ class Daemon:
             plan_is_hold=plan is not None and plan.kind == "hold",
         )
 
-    async def _stream_loop(self) -> None:
+    @property
+    def plan_lead_s(self) -> float:
+        """How long before a setpoint tick an MPC tick starts: the solve's p99 with room
+        (measured 14 ms in `cinepilot sim`), at most half a stream period."""
+        return min(PLAN_LEAD_S, 0.5 / self.options.setpoint_hz)
+
+    async def _stream_loop(self, epoch: float) -> None:
         loop = asyncio.get_running_loop()
         period = 1.0 / self.options.setpoint_hz
-        next_t = loop.time()
+        next_t = epoch
         while True:
             next_t += period
             await asyncio.sleep(max(0.0, next_t - loop.time()))
             if loop.time() - next_t > period:
-                next_t = loop.time()
+                next_t += period * math.floor((loop.time() - next_t) / period)
             await self._stream_once()
 
     async def _stream_once(self) -> None:
