@@ -703,14 +703,13 @@ class CineMpc:
         sol: Any = None
         stats: SolveStats | None = None
         rti_iterations = 0
+        # What warm_up() repeats: this solve's first call.
+        self._warm_up_call = lambda: solver(**args)
         if self._rti is not None and guess is not None:
             rti, steps = self._rti, s.rti_iterations
             self._warm_up_call = lambda: rti.iterate(
                 w0, p, lbw, ubw, lbg, ubg, steps, _RTI_FEASIBILITY
             )
-        else:
-            self._warm_up_call = lambda: solver(**args)
-        if self._rti is not None and guess is not None:
             # Real-time iteration (rti.py): a few Gauss-Newton SQP steps from the shifted
             # previous solution; the iterate is flown when it meets every constraint.
             # Otherwise (and on a cold start, with nothing to iterate from) the full solve
