@@ -37,7 +37,7 @@ from cinepilot.adapters.vehicle import (
 )
 from cinepilot.control.commands import GimbalCommand
 from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig
-from tests.test_vehicle_link import free_port, run, settings_for, until
+from tests.test_vehicle_link import free_port, run, settings_for, steering, until
 
 AP, PX4 = AutopilotFlavour.ARDUPILOT, AutopilotFlavour.PX4
 PREARM = 0x10000000
@@ -195,22 +195,11 @@ async def airborne_camera_north_down(link: VehicleLink) -> AsyncIterator[None]:
     assert (await link.takeoff(5.0)).accepted
     await link.wait_for(lambda t: t.airborne, 20.0)
     await link.take_gimbal_control()
-
-    async def steer() -> None:
-        while True:
-            await link.set_gimbal(GimbalCommand(0.0, -0.3, 0.0, 0.0, 0.0))
-            await asyncio.sleep(0.05)
-
-    task = asyncio.create_task(steer())
-    try:
+    async with steering(link, GimbalCommand(0.0, -0.3, 0.0, 0.0, 0.0)):
         await link.wait_for(
             lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.3) < 0.02, 10.0
         )
         yield
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
 
 
 def test_mock_ardupilot_servo_mount_reads_level_while_the_vehicle_leans() -> None:
@@ -296,18 +285,10 @@ def test_mock_px4_ignores_the_pitchyaw_message_and_follows_set_attitude() -> Non
             await until(lambda: vehicle.state.counters.gimbal_commands_ignored > before, 5.0,
                         "the message ignored")  # fmt: skip
 
-            async def steer() -> None:
-                while True:
-                    await link.set_gimbal(GimbalCommand(0.0, -0.5, 0.0, 0.0, 0.0))
-                    await asyncio.sleep(0.05)
-
-            task = asyncio.create_task(steer())
-            try:
+            async with steering(link, GimbalCommand(0.0, -0.5, 0.0, 0.0, 0.0)):
                 await link.wait_for(
                     lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.5) < 0.03, 10.0
                 )
-            finally:
-                task.cancel()
             assert any(c.name == "GIMBAL_MANAGER_SET_ATTITUDE" for c in vehicle.state.commands)
 
     run(body, 40.0)

@@ -8,7 +8,7 @@ import os
 import socket
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
-from contextlib import asynccontextmanager, suppress
+from contextlib import AbstractAsyncContextManager, asynccontextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -97,14 +97,12 @@ async def connected(
 
 
 @asynccontextmanager
-async def streaming(
-    link: VehicleLink, goal: Callable[[], VehicleSetpoint], period_s: float = 0.05
-) -> AsyncIterator[None]:
-    """A companion computer's setpoint stream at ~20 Hz wall time."""
+async def repeating(send: Callable[[], Awaitable[object]], period_s: float) -> AsyncIterator[None]:
+    """``send()`` every ``period_s`` (wall time) while the block runs."""
 
     async def loop() -> None:
         while True:
-            await link.send_setpoint(goal())
+            await send()
             await asyncio.sleep(period_s)
 
     task = asyncio.create_task(loop())
@@ -114,6 +112,20 @@ async def streaming(
         task.cancel()
         with suppress(asyncio.CancelledError):
             await task
+
+
+def streaming(
+    link: VehicleLink, goal: Callable[[], VehicleSetpoint], period_s: float = 0.05
+) -> AbstractAsyncContextManager[None]:
+    """A companion computer's setpoint stream at ~20 Hz wall time."""
+    return repeating(lambda: link.send_setpoint(goal()), period_s)
+
+
+def steering(
+    link: VehicleLink, command: GimbalCommand, period_s: float = 0.05
+) -> AbstractAsyncContextManager[None]:
+    """A companion computer's gimbal commands at ~20 Hz wall time."""
+    return repeating(lambda: link.set_gimbal(command), period_s)
 
 
 def setpoint(pos: tuple[float, float, float], yaw_rad: float = 0.0) -> VehicleSetpoint:

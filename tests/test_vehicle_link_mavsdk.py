@@ -6,7 +6,7 @@ import asyncio
 import math
 import socket
 from collections.abc import AsyncIterator, Awaitable, Callable
-from contextlib import asynccontextmanager, suppress
+from contextlib import asynccontextmanager
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from cinepilot.adapters.vehicle import (
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig
 from sitl.vehicle import INSTANT_READINESS as INSTANT
+from tests.test_vehicle_link import steering
 
 OWN = (1, 191)
 
@@ -129,23 +130,13 @@ def test_mavsdk_link_telemetry_offboard_gimbal_camera_and_heartbeat_loss() -> No
             assert taken.accepted, taken.describe()
             assert vehicle.state.gimbal_primary_control == OWN
 
-            async def steer() -> None:
-                while True:
-                    await link.set_gimbal(GimbalCommand(0.0, -0.4, 0.3, 0.0, 0.0))
-                    await asyncio.sleep(0.05)
-
-            task = asyncio.create_task(steer())
-            try:
+            async with steering(link, GimbalCommand(0.0, -0.4, 0.3, 0.0, 0.0)):
                 await until(
                     lambda: abs(vehicle.state.gimbal_pitch_rad + 0.4) < 0.03, 10.0, "gimbal"
                 )
                 await link.wait_for(
                     lambda t: t.gimbal is not None and abs(t.gimbal.pitch_rad + 0.4) < 0.05, 5.0
                 )
-            finally:
-                task.cancel()
-                with suppress(asyncio.CancelledError):
-                    await task
 
             # Heartbeat loss is seen by the link's own timer, and recovery after.
             vehicle.drop_heartbeats(True)

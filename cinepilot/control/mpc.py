@@ -21,6 +21,7 @@ interpreted CasADi functions are the fallback without a compiler and give the sa
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -704,20 +705,18 @@ class CineMpc:
         stats: SolveStats | None = None
         rti_iterations = 0
         # What warm_up() repeats: this solve's first call.
-        self._warm_up_call = lambda: solver(**args)
+        self._warm_up_call = functools.partial(solver, **args)
         if self._rti is not None and guess is not None:
-            rti, steps = self._rti, s.rti_iterations
-            self._warm_up_call = lambda: rti.iterate(
-                w0, p, lbw, ubw, lbg, ubg, steps, _RTI_FEASIBILITY
+            iterate = functools.partial(
+                self._rti.iterate, w0, p, lbw, ubw, lbg, ubg, s.rti_iterations, _RTI_FEASIBILITY
             )
+            self._warm_up_call = iterate
             # Real-time iteration (rti.py): a few Gauss-Newton SQP steps from the shifted
             # previous solution; the iterate is flown when it meets every constraint.
             # Otherwise (and on a cold start, with nothing to iterate from) the full solve
             # below runs in what is left of the budget.
             try:
-                it = self._rti.iterate(
-                    w0, p, lbw, ubw, lbg, ubg, s.rti_iterations, _RTI_FEASIBILITY
-                )
+                it = iterate()
             except RuntimeError:
                 it = None
             if it is not None:
