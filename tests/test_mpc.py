@@ -241,6 +241,36 @@ def test_a_state_outside_the_limits_recovers_at_full_authority(mpc):
     assert result.inputs[0, 2] == pytest.approx(-safety.max_acceleration_m_s2, abs=1e-3)
 
 
+@pytest.mark.parametrize("mode", ["rti", "full"])
+def test_an_axis_faster_than_one_step_can_brake_recovers(mode):
+    # Measured in flight: 6.6 m/s east under a 5 m/s limit. Braking at 3 m/s^2 needs two
+    # 0.3 s steps to bring that axis inside; with the limit on every stage from the first
+    # every solve was infeasible. The plan brakes as hard as allowed, from a previous plan
+    # that did not brake at all.
+    mpc = CineMpc(MpcSettings(mode=mode), CAMERA)
+    x = start_state()
+    x[model.V] = [0.0, -6.6, 1.4]
+    target = x[model.P] + np.array([8.0, 0.0, 1.5])
+    step = StepReference(targets=(TargetReference("man", target),))
+    n = mpc.horizon
+    states = np.zeros((n + 1, model.NX))
+    states[0] = x
+    for k in range(n):
+        states[k + 1] = model.step(states[k], np.zeros(model.NU), mpc.settings.dt_s)
+    coasting = Plan(
+        stamp_s=-0.1, dt_s=mpc.settings.dt_s, states=states, inputs=np.zeros((n, model.NU))
+    )
+    result = mpc.solve(x, constant_reference(n, step), 0.0, warm_start=coasting)
+    assert isinstance(result, Plan), getattr(result, "message", "")
+    assert result.stats is not None
+    if mode == "rti":
+        assert result.stats.solver == "fatrop:rti"
+    speed = np.linalg.norm(result.states[:, model.V], axis=1)
+    assert np.all(np.diff(speed) < 0.0)
+    assert speed[-1] <= mpc.settings.safety.max_speed_m_s + 1e-3
+    assert result.inputs[0, 1] == pytest.approx(mpc.settings.safety.max_acceleration_m_s2, abs=0.1)
+
+
 def test_zero_time_budget_flies_the_rest_of_the_previous_plan(mpc):
     step = StepReference(focus=FocusReference(4.0, 7.0, 10.0, 10.0))
     ref = constant_reference(mpc.horizon, step)

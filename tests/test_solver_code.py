@@ -15,6 +15,7 @@ from cinepilot.control import mpc as mpc_module
 from cinepilot.control.mpc import CineMpc
 from cinepilot.control.plan import Plan
 from cinepilot.control.settings import MpcSettings
+from cinepilot.core import model
 from cinepilot.core.camera import CameraModel
 from cinepilot.tools import bench
 
@@ -82,6 +83,56 @@ def test_rti_takes_its_iterations_towards_the_next_ticks_optimum():
             assert 1 < plan.stats.iterations <= 10
     assert errors[10] < 0.05 * errors[1]
     assert errors[10] < 0.05
+
+
+def test_a_cold_start_is_iterated_from_the_zero_input_rollout_and_converges_over_ticks():
+    # The engagement: nothing to shift. The real-time iteration starts from the rollout of
+    # zero input (a hover), flies the first iterate that meets every constraint, and the
+    # next ticks of the same problem carry on to the full solve's optimum.
+    settings = MpcSettings(tolerance=1e-8, rescue_solver=None, mode="full")
+    x, ref = _problem(settings)
+    best = _plan(CineMpc(settings, CAMERA).solve(x, ref, 0.0))
+    rti = CineMpc(replace(settings, mode="rti"), CAMERA)
+    first = _plan(rti.solve(x, ref, 0.0))
+    assert first.stats is not None and first.stats.solver == "fatrop:rti"
+    steps = rti.settings.rti_iterations
+    assert steps <= first.stats.iterations <= steps * mpc_module.RTI_MAX_STEPS_FACTOR
+    plan = first
+    for _ in range(6):
+        plan = _plan(rti.solve(x, ref, 0.0, warm_start=plan))
+    first_error = float(np.max(np.abs(first.inputs - best.inputs)))
+    error = float(np.max(np.abs(plan.inputs - best.inputs)))
+    assert error < 0.05 * first_error and error < 0.05
+
+
+def test_an_iteration_that_ends_infeasible_is_tried_again_from_braking(monkeypatch):
+    # Measured on a recorded problem (7.8 m/s under a 5 m/s limit, from a plan that did not
+    # brake): every QP from the shifted plan stalled. The second attempt starts from the
+    # rollout that brakes as hard as allowed, and its feasible iterate is flown.
+    settings = MpcSettings(rescue_solver=None)
+    mpc = CineMpc(settings, CAMERA)
+    assert mpc._rti is not None
+    x, ref = _problem(settings)
+    x[model.V] = [0.0, -6.0, 0.0]
+    starts: list[np.ndarray] = []
+    real = mpc._rti.iterate
+
+    def stalls_first(w0: np.ndarray, *args: object, **kwargs: object) -> object:
+        starts.append(w0.copy())
+        result = real(w0, *args, **kwargs)  # type: ignore[arg-type]
+        return replace(result, feasible=False) if len(starts) == 1 else result
+
+    monkeypatch.setattr(mpc._rti, "iterate", stalls_first)
+    plan = _plan(mpc.solve(x, ref, 0.0))
+    assert plan.stats is not None and plan.stats.solver == "fatrop:rti"
+    assert len(starts) == 2
+    stride = model.NX + model.NU
+    east_acceleration, east_velocity = model.NX + 1, stride + model.V.start + 1
+    a_max = settings.safety.max_acceleration_m_s2
+    # The second start's first input brakes the east velocity at the limit.
+    assert starts[1][east_acceleration] == pytest.approx(a_max)
+    assert starts[0][east_acceleration] == pytest.approx(0.0)
+    assert starts[1][east_velocity] == pytest.approx(-6.0 + a_max * settings.dt_s)
 
 
 @pytest.mark.parametrize("mode", ["rti", "full"])

@@ -37,7 +37,7 @@ from cinepilot.control import codegen
 from cinepilot.control.fallback import continue_plan, hold_plan
 from cinepilot.control.plan import CostBreakdown, FailureReason, Plan, SolveFailure, SolveStats
 from cinepilot.control.references import HorizonReference
-from cinepilot.control.rti import RealTimeIteration
+from cinepilot.control.rti import RealTimeIteration, RtiResult
 from cinepilot.control.settings import MpcSettings, SolverName
 from cinepilot.core import costs, model
 from cinepilot.core.camera import CameraModel
@@ -52,6 +52,9 @@ _PATH_FIXED = 4  # speed, geofence, pitch, roll
 #: Largest bound or constraint violation of an RTI iterate that is flown (m, m/s, rotation
 #: entries, m^2 for the squared distances): well inside the safety margins.
 _RTI_FEASIBILITY = 1e-3
+#: A real-time iteration that has not met the constraints after its steps goes on for up
+#: to this many times as many before the full solve takes over.
+RTI_MAX_STEPS_FACTOR = 3
 
 #: After the rescue solved what the main solver could not, it goes first this many ticks.
 _RESCUE_FIRST_TICKS = 3
@@ -117,6 +120,13 @@ class _Layout:
 
     def point(self, k: int, j: int) -> int:
         return self.target(k, self.max_targets) + j * _POINT_PARAMS
+
+
+def _run_rti(iterate: Callable[[], RtiResult]) -> RtiResult | None:
+    try:
+        return iterate()
+    except RuntimeError:
+        return None
 
 
 class CineMpc:
@@ -493,6 +503,10 @@ class CineMpc:
         # Index of the down position of every x_k, k >= 1, for the altitude bounds per call.
         stride = model.NX + model.NU
         self._down_index = np.array([k * stride + 2 for k in range(1, n + 1)])
+        # And of every x_k's velocity (k >= 1, N x 3), for the recoverable speed box.
+        self._velocity_index = np.array(
+            [[k * stride + model.V.start + i for i in range(3)] for k in range(1, n + 1)]
+        )
 
         lbg, ubg = [], []
         path_lo = np.concatenate(
@@ -681,6 +695,9 @@ class CineMpc:
         lo_down, hi_down = self._recoverable_down(x0, home[2] - alt.high, home[2] - alt.low)
         lbw[self._down_index] = lo_down
         ubw[self._down_index] = hi_down
+        lo_v, hi_v = self._recoverable_velocity(x0)
+        lbw[self._velocity_index] = lo_v
+        ubw[self._velocity_index] = hi_v
         lbg, ubg = self._lbg.copy(), self._ubg.copy()
         speed_sq = self._recoverable_speed_sq(x0)
         fence_sq = self._recoverable_fence_sq(x0, home)
@@ -706,30 +723,52 @@ class CineMpc:
         rti_iterations = 0
         # What warm_up() repeats: this solve's first call.
         self._warm_up_call = functools.partial(solver, **args)
-        if self._rti is not None and guess is not None:
-            iterate = functools.partial(
-                self._rti.iterate, w0, p, lbw, ubw, lbg, ubg, s.rti_iterations, _RTI_FEASIBILITY
-            )
+        if self._rti is not None:
+            # Real-time iteration (rti.py): s.rti_iterations Gauss-Newton SQP steps from the
+            # shifted previous plan (fewer once converged), then on to the first iterate
+            # that meets every constraint, up to RTI_MAX_STEPS_FACTOR times as many; a
+            # cold start (the engagement) iterates from the zero-input rollout, and the
+            # next ticks go on from its plan. Where that ends on no feasible iterate, once
+            # more from braking as hard as allowed (measured: a plan that did not brake,
+            # from 7.8 m/s under a 5 m/s limit, stalled every QP and both full solvers;
+            # from the braking rollout 3 steps gave a feasible plan). Otherwise the full
+            # solve below runs in what is left of the budget.
+            def iterate_from(w_start: FloatArray) -> Callable[[], RtiResult]:
+                assert self._rti is not None
+                return functools.partial(
+                    self._rti.iterate,
+                    w_start,
+                    p,
+                    lbw,
+                    ubw,
+                    lbg,
+                    ubg,
+                    s.rti_iterations * RTI_MAX_STEPS_FACTOR,
+                    _RTI_FEASIBILITY,
+                    settle=s.rti_iterations,
+                )
+
+            iterate = iterate_from(w0)
             self._warm_up_call = iterate
-            # Real-time iteration (rti.py): a few Gauss-Newton SQP steps from the shifted
-            # previous solution; the iterate is flown when it meets every constraint.
-            # Otherwise (and on a cold start, with nothing to iterate from) the full solve
-            # below runs in what is left of the budget.
-            try:
-                it = iterate()
-            except RuntimeError:
-                it = None
-            if it is not None:
-                rti_iterations = it.iterations
-                if it.feasible:
-                    sol = {"x": it.w, "g": it.g}
-                    stats = SolveStats(
-                        solver=f"{self.solver_name}:rti",
-                        success=True,
-                        iterations=it.iterations,
-                        solve_time_s=time.perf_counter() - t0,
-                        status="rti",
-                    )
+            it = _run_rti(iterate)
+            rti_iterations = it.iterations if it is not None else 0
+            if it is None or not it.feasible:
+                a_max = s.safety.max_acceleration_m_s2
+                braking = hold_plan(x0, now_s, s.dt_s, self.horizon, a_max)
+                w_brake = np.clip(self.initial_guess(x0, braking, now_s), lbw, ubw)
+                again = _run_rti(iterate_from(w_brake))
+                if again is not None:
+                    rti_iterations += again.iterations
+                    it = again
+            if it is not None and it.feasible:
+                sol = {"x": it.w, "g": it.g}
+                stats = SolveStats(
+                    solver=f"{self.solver_name}:rti",
+                    success=True,
+                    iterations=rti_iterations,
+                    solve_time_s=time.perf_counter() - t0,
+                    status="rti",
+                )
         rescue_tried = False
         sticky = self._rescue_first > 0 and self._rescue is not None and guess is not None
         if stats is None and sticky and self._rescue is not None:
@@ -836,6 +875,10 @@ class CineMpc:
     # again from the first stage that can meet it. Within the limits nothing changes, and
     # the independent clamp still holds the configured limits on every setpoint.
     _RECOVERY_MARGIN_M = 0.05
+    # For the velocity limits, a third of one step's braking: at 0.05 m/s the plan had
+    # to brake within 2 % of full authority on the axis that was over, and the QP's
+    # interior point stalled on the sliver left (HPIPM "minimum step", Ipopt "infeasible").
+    _SPEED_RECOVERY_MARGIN_FRACTION = 1.0 / 3.0
 
     def _recoverable_down(
         self, x0: FloatArray, low: float, high: float
@@ -864,14 +907,34 @@ class CineMpc:
                     bound[k] = z - self._RECOVERY_MARGIN_M
         return lo, hi
 
+    def _recoverable_velocity(self, x0: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Per-stage, per-axis bounds on the velocity (N x 3): +-the speed limit, widened
+        on an axis where x0 is faster along it than braking at that axis's acceleration
+        bound can undo by step k (measured: 6.6 m/s east under a 5 m/s limit, 3 m/s^2 took
+        two steps, and every solve from it was infeasible)."""
+        s = self.settings
+        vmax, dt = s.safety.max_speed_m_s, s.dt_s
+        box = np.array(s.safety.acceleration_box_m_s2)
+        k = np.arange(1, self.horizon + 1)[:, None]
+        v0 = np.asarray(x0[model.V], dtype=float)[None, :]
+        reach = np.abs(v0) - box[None, :] * dt * (k - self._SPEED_RECOVERY_MARGIN_FRACTION)
+        bound = np.maximum(vmax, reach)
+        hi = np.where(v0 > 0.0, bound, vmax)
+        lo = np.where(v0 < 0.0, -bound, -vmax)
+        return lo, hi
+
     def _recoverable_speed_sq(self, x0: FloatArray) -> FloatArray:
         """Per-stage bound on the squared speed: the limit, or the slowest speed braking
-        from x0 reaches by step k where x0 is faster than the limit."""
+        from x0 reaches by step k where x0 is faster than the limit (braking along the
+        velocity at the acceleration box's best rate, at most the acceleration limit)."""
         s = self.settings
-        a, dt, vmax = s.safety.max_acceleration_m_s2, s.dt_s, s.safety.max_speed_m_s
+        vmax, dt = s.safety.max_speed_m_s, s.dt_s
         speed = float(np.linalg.norm(x0[model.V]))
+        direction = np.abs(x0[model.V]) / speed if speed > 0.0 else np.zeros(3)
+        box = np.array(s.safety.acceleration_box_m_s2)
+        a = min(s.safety.max_acceleration_m_s2, float(box @ direction))
         k = np.arange(1, self.horizon + 1)
-        reachable = speed - a * dt * k + self._RECOVERY_MARGIN_M
+        reachable = speed - a * dt * (k - self._SPEED_RECOVERY_MARGIN_FRACTION)
         return np.asarray(np.maximum(vmax, reachable) ** 2, dtype=float)
 
     def _escape_m(self) -> FloatArray:

@@ -264,11 +264,14 @@ class RealTimeIteration:
         steps: int,
         tol: float,
         step_tol: float = 1e-3,
+        settle: int | None = None,
     ) -> RtiResult:
         """Up to ``steps`` Gauss-Newton steps from ``w0``; stops early at an iterate that
         meets every bound and constraint within ``tol`` (``feasible``) once the step that
-        led to it is below ``step_tol`` in every variable (converged). After ``steps``,
-        the last iterate is returned, ``feasible`` if it meets the constraints."""
+        led to it is below ``step_tol`` in every variable (converged), or once ``settle``
+        steps are done (default ``steps``). After ``steps``, the last iterate is
+        returned, ``feasible`` if it meets the constraints."""
+        settle = steps if settle is None else settle
         w = w0.copy()
         neg = self._sign < 0
         lo = np.where(neg, -ubg, lbg)
@@ -290,7 +293,7 @@ class RealTimeIteration:
             # The NLP's own constraint vector (not negated): the plan must meet it.
             g = np.asarray(self._g(w, p), dtype=float).reshape(-1)
             feasible = _within(w, g, lbw, ubw, lbg, ubg, tol)
-            if feasible and float(np.max(np.abs(dw))) <= step_tol:
+            if feasible and (done >= settle or float(np.max(np.abs(dw))) <= step_tol):
                 return RtiResult(w, g, done, qp_ok=True, feasible=True)
         return RtiResult(w, g, steps, qp_ok=True, feasible=feasible)
 

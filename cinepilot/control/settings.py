@@ -139,8 +139,10 @@ class MpcSettings:
     #: are as good as the full solve's (image px 4.2/11.4/20.8 against 4.3/13.9/20.9) and
     #: on the bench its tail is ten times shorter (N = 5 p99 7.4 ms against 75 ms).
     mode: SolveMode = "rti"
-    #: Solver iterations per tick in the "rti" mode (warm-started ticks only; a cold start
-    #: is always solved in full).
+    #: Solver iterations per tick in the "rti" mode; where the last one does not meet
+    #: every constraint, up to ``mpc.RTI_MAX_STEPS_FACTOR`` times as many, until one does (a
+    #: cold start, the engagement, iterates from a zero-input rollout of the state); the
+    #: full solve runs only when none does.
     rti_iterations: int = 3
     max_targets: int = 2
     max_points_per_target: int = 3
