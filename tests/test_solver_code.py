@@ -98,7 +98,7 @@ def test_a_cold_start_is_iterated_from_the_zero_input_rollout_and_converges_over
     steps = rti.settings.rti_iterations
     assert steps <= first.stats.iterations <= steps * mpc_module.RTI_MAX_STEPS_FACTOR
     plan = first
-    for _ in range(6):
+    for _ in range(10):
         plan = _plan(rti.solve(x, ref, 0.0, warm_start=plan))
     first_error = float(np.max(np.abs(first.inputs - best.inputs)))
     error = float(np.max(np.abs(plan.inputs - best.inputs)))

@@ -393,11 +393,13 @@ class MpcConfig(Section):
     and cache the library ($XDG_CACHE_HOME/cinepilot, the unit's CacheDirectory=); without
     a compiler the interpreted functions are used (said once at start)."""
     mode: Literal["full", "rti"] = _MPC.mode
-    """'rti' (default): real-time iteration, at most rti_iterations Gauss-Newton steps per
-    tick from the shifted previous plan, the full solve where they end infeasible (and on
-    a cold start). 'full': solve to convergence every tick."""
+    """'rti' (default): real-time iteration, rti_iterations Gauss-Newton steps per tick
+    from the shifted previous plan (a cold start: from a hover), on to the first feasible
+    iterate (at most three times as many, then once more from braking), the full solve
+    where none is feasible. 'full': solve to convergence every tick."""
     rti_iterations: StrictInt = Field(default=_MPC.rti_iterations, ge=1, le=50)
-    """Solver iterations per tick in the 'rti' mode."""
+    """Solver iterations per tick in the 'rti' mode (2: as good on the shot as 3 and
+    more, measured on the whole script; 1 is not)."""
     rotation_norm_smoothing: PositiveReal = Field(default=_MPC.rotation_norm_smoothing, le=1.0)
     """Pseudo-Huber smoothing of the rotation error norm (dimensionless)."""
     image_huber_px: NonNegativeReal = Field(default=_MPC.image_huber_px or 0.0, le=10_000.0)

@@ -142,8 +142,10 @@ class MpcSettings:
     #: Solver iterations per tick in the "rti" mode; where the last one does not meet
     #: every constraint, up to ``mpc.RTI_MAX_STEPS_FACTOR`` times as many, until one does (a
     #: cold start, the engagement, iterates from a zero-input rollout of the state); the
-    #: full solve runs only when none does.
-    rti_iterations: int = 3
+    #: full solve runs only when none does. 2: on the whole script (offline loop, sim.toml,
+    #: seed 0) image error 4.0/11.1/21.8 px (seq. 2/3/5) against 4.2/11.4/20.8 with 3;
+    #: with 1, 16/27/130 px.
+    rti_iterations: int = 2
     max_targets: int = 2
     max_points_per_target: int = 3
     #: Pseudo-Huber smoothing of the Frobenius rotation error (SPEC: the plain norm is not
