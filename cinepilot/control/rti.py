@@ -271,7 +271,7 @@ class RealTimeIteration:
         led to it is below ``step_tol`` in every variable (converged), or once ``settle``
         steps are done (default ``steps``). After ``steps``, the last iterate is
         returned, ``feasible`` if it meets the constraints."""
-        settle = steps if settle is None else settle
+        settle = steps if settle is None else min(settle, steps)
         w = w0.copy()
         neg = self._sign < 0
         lo = np.where(neg, -ubg, lbg)
@@ -290,11 +290,15 @@ class RealTimeIteration:
             if not (self._qp.stats().get("success", False) and np.all(np.isfinite(dw))):
                 return RtiResult(w, g, done, qp_ok=False, feasible=False)
             w = np.asarray(self._rollout(w + dw), dtype=float).reshape(-1)
+            converged = float(np.max(np.abs(dw))) <= step_tol
+            if not (converged or done >= settle):
+                continue  # neither the end nor converged: the feasibility check can wait
             # The NLP's own constraint vector (not negated): the plan must meet it.
             g = np.asarray(self._g(w, p), dtype=float).reshape(-1)
             feasible = _within(w, g, lbw, ubw, lbg, ubg, tol)
-            if feasible and (done >= settle or float(np.max(np.abs(dw))) <= step_tol):
+            if feasible:
                 return RtiResult(w, g, done, qp_ok=True, feasible=True)
+        # The last step is always checked (settle <= steps): g is the NLP's at w.
         return RtiResult(w, g, steps, qp_ok=True, feasible=feasible)
 
 
