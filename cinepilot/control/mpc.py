@@ -723,7 +723,8 @@ class CineMpc:
         rti_iterations = 0
         # What warm_up() repeats: this solve's first call.
         self._warm_up_call = functools.partial(solver, **args)
-        if self._rti is not None:
+        rti = self._rti
+        if rti is not None:
             # Real-time iteration (rti.py): s.rti_iterations Gauss-Newton SQP steps from the
             # shifted previous plan (fewer once converged), then on to the first iterate
             # that meets every constraint, up to RTI_MAX_STEPS_FACTOR times as many; a
@@ -734,9 +735,8 @@ class CineMpc:
             # from the braking rollout 3 steps gave a feasible plan). Otherwise the full
             # solve below runs in what is left of the budget.
             def iterate_from(w_start: FloatArray) -> Callable[[], RtiResult]:
-                assert self._rti is not None
                 return functools.partial(
-                    self._rti.iterate,
+                    rti.iterate,
                     w_start,
                     p,
                     lbw,
