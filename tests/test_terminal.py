@@ -48,3 +48,29 @@ def test_sequence_table_has_a_row_per_sequence_and_dashes_for_inactive_terms():
                                 "38.3", "0"]  # fmt: skip
     assert lines[2].split() == ["seq5_cowboy", "-", "-", "12", "-", "-", "-", "-"]
     assert "no sequence" in sequence_table({})
+
+
+def test_sim_shows_why_the_daemon_exited(tmp_path, capsys):
+    """A daemon that stops at start-up (a link or Zenoh that would not open) says why."""
+    import subprocess
+    import sys
+
+    from cinepilot.tools.sim import _follow
+
+    log = tmp_path / "daemon.log"
+    script = (
+        "import sys\n"
+        "print('[cinepilot    1.47] solver: ready in 0.3 s', flush=True)\n"
+        "print('cinepilot run: zenoh: cannot listen on tcp/127.0.0.1:40001', flush=True)\n"
+        "print('Traceback (most recent call last):', flush=True)\n"
+        "print('OSError: [Errno 98] Address already in use', flush=True)\n"
+        "sys.exit(1)\n"
+    )
+    with open(log, "wb") as f:
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=f, stderr=subprocess.STDOUT)
+        _follow(log, proc, 60.0, [])
+    shown = capsys.readouterr().out
+    assert "  [cinepilot    1.47] solver: ready in 0.3 s\n" in shown
+    assert "cinepilot run: zenoh: cannot listen on tcp/127.0.0.1:40001" in shown
+    assert "daemon exited with code 1" in shown
+    assert "OSError: [Errno 98] Address already in use" in shown

@@ -13,6 +13,7 @@ and two concurrent identical commands could not be told apart.
 from __future__ import annotations
 
 import asyncio
+import functools
 import math
 import struct
 import time
@@ -129,9 +130,20 @@ class MavlinkLink(VehicleLink):
             raise LinkClosedError("link already started or closed; make a new one")
         s = self.settings
         self._loop = asyncio.get_running_loop()
-        conn = mavutil.mavlink_connection(
-            s.connection, source_system=s.own_system, source_component=s.source_component
+        # Opening blocks (a TCP connect, retried with pauses while the autopilot is not
+        # listening yet): off the event loop.
+        conn = await self._loop.run_in_executor(
+            None,
+            functools.partial(
+                mavutil.mavlink_connection,
+                s.connection,
+                source_system=s.own_system,
+                source_component=s.source_component,
+            ),
         )
+        if self._closed:  # closed while it was connecting
+            conn.close()
+            raise LinkClosedError("link closed while it was opening")
         # Our own MAVLink 2 encoder, whatever dialect and version mavutil picked from the
         # environment: v1 framing cannot carry message ids > 255 (gimbal, camera). With
         # first_byte cleared mavutil never swaps the encoder behind our back.

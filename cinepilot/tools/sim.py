@@ -120,7 +120,6 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f"cinepilot sim: writing into {out}", flush=True)
     src = Path(args.config) if Path(args.config).exists() else shipped_config_path(args.config)
-    zenoh_port = free_tcp_port()
     firmware: fw.FirmwareProcess | None = None
     procs: list[subprocess.Popen[bytes]] = []
     logs = []
@@ -134,6 +133,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             udp_port = _free_udp_port()
             connection, system_id = f"udpin:127.0.0.1:{udp_port}", None
+        # Picked after the firmware's start (seconds): the shorter the time between the
+        # pick and the daemon's listening, the less another process can take the port.
+        zenoh_port = free_tcp_port()
         cfg_path = out / "sim-config.toml"
         cfg_path.write_text(_sim_config_text(src.read_text(), connection, zenoh_port,
                                              args.backend, flavour, system_id))  # fmt: skip
@@ -220,6 +222,9 @@ def _action_time(world_log: Path) -> float:
     return math.inf
 
 
+_TAIL_LINES = 30
+
+
 def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
             actors: list[subprocess.Popen[bytes]]) -> None:  # fmt: skip
     """Echo the daemon's progress lines until it exits; tell the actors "action".
@@ -230,6 +235,7 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
     from cinepilot.tools.terminal import ProgressEcho
 
     echo = ProgressEcho()
+    other: list[str] = []  # the daemon's last lines that are not events (a traceback)
     deadline = time.monotonic() + timeout_s
     pos = 0
     while True:
@@ -240,8 +246,13 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
                 chunk = f.read()
                 pos += len(chunk)
             for line in chunk.decode(errors="replace").splitlines():
-                if line.startswith("[cinepilot"):
+                # Its events, and what `cinepilot run` says when it cannot start or stop
+                # cleanly (a link or Zenoh that would not open): never a silent exit.
+                if line.startswith(("[cinepilot", "cinepilot run:")):
                     echo.line(line)
+                elif line.strip():
+                    other.append(line)
+                    del other[:-_TAIL_LINES]
                 m = _SCRIPT_STARTS.match(line)
                 if m:
                     for actor in actors:
@@ -250,6 +261,10 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
                                 actor.stdin.write(f"action {m.group(1)}\n".encode())
                                 actor.stdin.flush()
         if done:
+            if proc.returncode != 0 and other:
+                echo.line(f"daemon exited with code {proc.returncode}; the end of its log:")
+                for line in other:
+                    echo.line("  " + line)
             echo.close()
             return
         if time.monotonic() > deadline:
