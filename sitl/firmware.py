@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import select
 import signal
 import socket
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 KINDS = ("ardupilot", "px4")
@@ -99,6 +100,9 @@ class FirmwareProcess:
     run_dir: Path
     instance: int
     pid: int
+    #: The shell that ran start.sh and waits on the firmware: the firmware's parent for as
+    #: long as it runs (ArduPilot's SITL exits when the parent it saw at boot is gone).
+    launcher: subprocess.Popen[bytes] | None = field(default=None, repr=False, compare=False)
 
     @property
     def connection(self) -> str:
@@ -135,34 +139,79 @@ class FirmwareProcess:
                 with contextlib.suppress(ChildProcessError):
                     os.waitpid(self.pid, os.WNOHANG)
             if not self.alive():
-                return
+                break
+        if self.launcher is not None:
+            # Its wait returns once the firmware is gone.
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.launcher.wait(timeout=timeout_s)
+            if self.launcher.poll() is None:
+                self.launcher.kill()
+                self.launcher.wait()
+
+
+#: Runs start.sh in this shell (``$0`` is its path, for the folder it finds itself in),
+#: says so, lets go of the output pipe and waits on the firmware it backgrounded.
+_LAUNCHER = '. "$0" "$@"; echo "cinepilot: start.sh done"; exec >/dev/null 2>&1; wait'
 
 
 def start_firmware(kind: str, folder: Path, run_dir: Path, instance: int | None = None,
                    timeout_s: float = 90.0) -> FirmwareProcess:  # fmt: skip
-    """Run the firmware's ``start.sh RUN_DIR INSTANCE``; its pid is read from RUN_DIR/pid."""
+    """Run the firmware's ``start.sh RUN_DIR INSTANCE``; its pid is read from RUN_DIR/pid.
+
+    start.sh backgrounds the firmware and exits; run as is, the firmware's parent is a
+    shell that is gone a moment later. ArduPilot's SITL reads its parent's pid at boot and
+    exits (status 1, no message) as soon as that process is gone ("make sure we die if our
+    parent dies", AP_HAL_SITL/SITL_State.cpp): a race that start.sh mostly wins, and one
+    CI flight in ten or so lost (the firmware gone 0.1 s after it listened, the link
+    refused). So start.sh runs inside a shell that then waits on the firmware: the
+    firmware's parent lives exactly as long as it does (:attr:`FirmwareProcess.launcher`).
+    """
     instance = free_instance(kind) if instance is None else instance
     run_dir = run_dir.resolve()
-    done = subprocess.run(
-        ["bash", str(folder / "start.sh"), str(run_dir), str(instance)],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-        check=False,
+    launcher = subprocess.Popen(
+        ["bash", "-c", _LAUNCHER, str(folder / "start.sh"), str(run_dir), str(instance)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL,
     )
+    output = _read_until_closed(launcher, timeout_s)
     pid_file = run_dir / "pid"
-    if done.returncode != 0 or not pid_file.is_file():
+    if "cinepilot: start.sh done" not in output or not pid_file.is_file():
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            launcher.wait(timeout=5.0)
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait()
         raise FirmwareError(
-            f"{kind} firmware did not start (exit {done.returncode}): "
-            f"{(done.stderr or done.stdout).strip()[-500:]}"
+            f"{kind} firmware did not start (exit {launcher.returncode}): {output.strip()[-500:]}"
         )
-    proc = FirmwareProcess(kind, folder, run_dir, instance, int(pid_file.read_text().strip()))
+    proc = FirmwareProcess(
+        kind, folder, run_dir, instance, int(pid_file.read_text().strip()), launcher
+    )
     if kind == "ardupilot":
         _wait_listening(proc, ports(kind, instance)[0], timeout_s)
     if not proc.alive():
+        proc.stop()
         raise FirmwareError(f"{kind} firmware exited at start; see {proc.log_path}")
     return proc
+
+
+def _read_until_closed(proc: subprocess.Popen[bytes], timeout_s: float) -> str:
+    """What ``proc`` writes until it closes its output (or ``timeout_s`` passes)."""
+    assert proc.stdout is not None
+    fd = proc.stdout.fileno()
+    chunks: list[bytes] = []
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        ready, _, _ = select.select([fd], [], [], left)
+        if not ready:
+            break
+        chunk = os.read(fd, 4096)
+        if not chunk:
+            break
+        chunks.append(chunk)
+    proc.stdout.close()
+    return b"".join(chunks).decode(errors="replace")
 
 
 def _listening(port: int) -> bool | None:

@@ -130,6 +130,39 @@ def test_px4_firmware_heard_under_another_system_id_is_named(tmp_path: Path) -> 
     assert not proc.alive()
 
 
+@pytest.mark.timeout(120)
+def test_ardupilot_firmware_keeps_the_parent_it_booted_with(tmp_path: Path) -> None:
+    """ArduPilot's SITL exits when the parent it saw at boot is gone: started by start.sh
+    alone (which backgrounds it and exits), it died at boot in about one start in ten (a CI
+    flight lost: the link refused 2 s after the port listened). Its parent must be the
+    launcher that waits on it, alive for as long as the firmware runs."""
+    folder = firmware_or_skip("ardupilot")
+    proc = fw.start_firmware("ardupilot", folder, tmp_path / "ardupilot")
+    try:
+        assert proc.launcher is not None and proc.launcher.poll() is None
+        status = Path(f"/proc/{proc.pid}/status").read_text()
+        parent = int(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("PPid:")))
+        assert parent == proc.launcher.pid
+        from cinepilot.adapters.vehicle import LinkSettings, open_vehicle_link
+
+        async def heard() -> bool:
+            settings = LinkSettings(connection=proc.connection, flavour="ardupilot")
+            link = open_vehicle_link("pymavlink", settings)
+            await link.start()
+            try:
+                await link.wait_for(lambda t: t.heartbeat_s is not None, 30)
+                return True
+            finally:
+                await link.close()
+
+        assert asyncio.run(heard())
+        assert proc.alive() and proc.launcher.poll() is None
+    finally:
+        proc.stop()
+    assert not proc.alive()
+    assert proc.launcher.poll() is not None  # the launcher's wait returned
+
+
 def test_missing_firmware_is_a_clear_error(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k not in fw.ENV.values()}
     cmd = [sys.executable, "-m", "cinepilot", "sim", "--autopilot", "px4-sitl", "--out",
