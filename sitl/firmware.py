@@ -177,6 +177,9 @@ def start_firmware(kind: str, folder: Path, run_dir: Path, instance: int | None 
     output = _read_until_closed(launcher, timeout_s)
     pid_file = run_dir / "pid"
     if "cinepilot: start.sh done" not in output or not pid_file.is_file():
+        if pid_file.is_file():  # started, then failed or timed out: not left running
+            with contextlib.suppress(ValueError, ProcessLookupError):
+                os.kill(int(pid_file.read_text().strip()), signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):
             launcher.wait(timeout=5.0)
         if launcher.poll() is None:

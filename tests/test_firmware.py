@@ -20,6 +20,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -161,6 +162,33 @@ def test_ardupilot_firmware_keeps_the_parent_it_booted_with(tmp_path: Path) -> N
         proc.stop()
     assert not proc.alive()
     assert proc.launcher.poll() is not None  # the launcher's wait returned
+
+
+def test_a_start_script_that_fails_is_a_clear_error_and_leaves_nothing_running(
+    tmp_path: Path,
+) -> None:
+    folder = tmp_path / "fake"
+    folder.mkdir()
+    # Starts a "firmware" (a sleep), writes its pid, then fails as a start.sh can.
+    (folder / "start.sh").write_text(
+        'set -eu\nRUN=$1\nmkdir -p "$RUN"\nsleep 600 > /dev/null 2>&1 < /dev/null &\n'
+        'echo $! > "$RUN/pid"\necho "px4 exited at start" >&2\nexit 3\n'
+    )
+    with pytest.raises(fw.FirmwareError, match=r"did not start \(exit 3\): px4 exited at start"):
+        fw.start_firmware("px4", folder, tmp_path / "run", instance=29)
+    pid = int((tmp_path / "run" / "pid").read_text())
+
+    def gone() -> bool:
+        try:
+            return "zombie" in Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            return True
+
+    # SIGKILLed by start_firmware (delivery is asynchronous: wait for it, bounded).
+    deadline = time.monotonic() + 10.0
+    while not gone() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert gone(), "the started process was left running"
 
 
 def test_missing_firmware_is_a_clear_error(tmp_path: Path) -> None:
