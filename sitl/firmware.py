@@ -141,17 +141,22 @@ class FirmwareProcess:
             if not self.alive():
                 break
         if self.launcher is not None:
-            # Its wait returns once the firmware is gone.
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.launcher.wait(timeout=timeout_s)
-            if self.launcher.poll() is None:
-                self.launcher.kill()
-                self.launcher.wait()
+            _reap(self.launcher, timeout_s)  # its wait returns once the firmware is gone
 
 
+def _reap(launcher: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """Wait for the launcher shell to exit (killed after ``timeout_s``)."""
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        launcher.wait(timeout=timeout_s)
+    if launcher.poll() is None:
+        launcher.kill()
+        launcher.wait()
+
+
+_STARTED = "cinepilot: start.sh done"
 #: Runs start.sh in this shell (``$0`` is its path, for the folder it finds itself in),
 #: says so, lets go of the output pipe and waits on the firmware it backgrounded.
-_LAUNCHER = '. "$0" "$@"; echo "cinepilot: start.sh done"; exec >/dev/null 2>&1; wait'
+_LAUNCHER = f'. "$0" "$@"; echo "{_STARTED}"; exec >/dev/null 2>&1; wait'
 
 
 def start_firmware(kind: str, folder: Path, run_dir: Path, instance: int | None = None,
@@ -176,15 +181,11 @@ def start_firmware(kind: str, folder: Path, run_dir: Path, instance: int | None 
     )
     output = _read_until_closed(launcher, timeout_s)
     pid_file = run_dir / "pid"
-    if "cinepilot: start.sh done" not in output or not pid_file.is_file():
+    if _STARTED not in output or not pid_file.is_file():
         if pid_file.is_file():  # started, then failed or timed out: not left running
             with contextlib.suppress(ValueError, ProcessLookupError):
                 os.kill(int(pid_file.read_text().strip()), signal.SIGKILL)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            launcher.wait(timeout=5.0)
-        if launcher.poll() is None:
-            launcher.kill()
-            launcher.wait()
+        _reap(launcher, 5.0)
         raise FirmwareError(
             f"{kind} firmware did not start (exit {launcher.returncode}): {output.strip()[-500:]}"
         )

@@ -17,6 +17,7 @@ SITL with SIH on UDP, both on loopback), started from ``--firmware DIR`` or
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import math
@@ -235,7 +236,8 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
     from cinepilot.tools.terminal import ProgressEcho
 
     echo = ProgressEcho()
-    other: list[str] = []  # the daemon's last lines that are not events (a traceback)
+    # The daemon's last lines that are not events (a traceback).
+    other: collections.deque[str] = collections.deque(maxlen=_TAIL_LINES)
     deadline = time.monotonic() + timeout_s
     pos = 0
     while True:
@@ -252,7 +254,6 @@ def _follow(path: Path, proc: subprocess.Popen[bytes], timeout_s: float,
                     echo.line(line)
                 elif line.strip():
                     other.append(line)
-                    del other[:-_TAIL_LINES]
                 m = _SCRIPT_STARTS.match(line)
                 if m:
                     for actor in actors:
