@@ -296,3 +296,34 @@ def test_hard_problems_are_recorded_and_read_back(tmp_path):
     mpc.forget()
     replay = _plan(mpc.solve(first.state, first.reference, first.now_s, first.warm_start))
     np.testing.assert_allclose(replay.states, cold.states, atol=1e-6)
+
+
+def test_the_buffered_iteration_takes_the_step_the_functions_compute():
+    # The iteration evaluates its compiled functions and HPIPM through buffers bound to
+    # fixed arrays. HPIPM's conic rewrites its result pointers: once left unbound, every QP
+    # after the first returned the first one's step. Each of three steps must be the one
+    # the plain function calls give from the same iterate.
+    import casadi as ca
+
+    mpc = CineMpc(MpcSettings(rescue_solver=None), CAMERA)
+    it = mpc._rti
+    assert it is not None
+    x, ref = _problem(mpc.settings)
+    p, _ = mpc.parameters(x, ref, np.zeros(3))
+    lbw, ubw, lbg, ubg = mpc._lbw, mpc._ubw, mpc._lbg, mpc._ubg
+    neg = it._sign < 0
+    lo, hi = np.where(neg, -ubg, lbg), np.where(neg, -lbg, ubg)
+    w = np.clip(mpc.initial_guess(x, None, 0.0), lbw, ubw)
+    steps = []
+    for _ in range(3):
+        h, grad, g, jg = it._fn(w, p)
+        g = np.asarray(g).ravel()
+        qp = it._qp(h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=lbw - w, ubx=ubw - w)
+        assert it._qp.stats()["success"]
+        expected = np.asarray(it._rollout(w + np.asarray(qp["x"]).ravel())).ravel()
+        got = it.iterate(w, p, lbw, ubw, lbg, ubg, steps=1, tol=1e-3).w
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+        steps.append(float(np.max(np.abs(got - w))))
+        w = got
+    assert steps[0] > 0.0 and steps[1] > 0.0 and steps[1] != steps[0]
+    assert isinstance(it._fn, ca.Function)

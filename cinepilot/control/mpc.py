@@ -129,6 +129,18 @@ def _run_rti(iterate: Callable[[], RtiResult]) -> RtiResult | None:
         return None
 
 
+def _stage_ordered(states: FloatArray, inputs: FloatArray) -> FloatArray:
+    """The decision vector x_0, u_0, x_1, ..., x_N of a plan's states and inputs."""
+    n = inputs.shape[0]
+    stride = model.NX + model.NU
+    w = np.empty(n * stride + model.NX)
+    for k in range(n):
+        w[k * stride : k * stride + model.NX] = states[k]
+        w[k * stride + model.NX : (k + 1) * stride] = inputs[k]
+    w[n * stride :] = states[n]
+    return w
+
+
 class CineMpc:
     """CineMPC over drone, gimbal and lens. Build once; call :meth:`solve` every tick."""
 
@@ -571,21 +583,17 @@ class CineMpc:
             guess_plan = continue_plan(warm_start, now_s, n, s.safety.max_acceleration_m_s2)
             states = guess_plan.states.copy()
             inputs = guess_plan.inputs.copy()
-            # Re-anchor on the measured state: keep the shifted inputs, roll them out.
-            states[0] = x0
-            for k in range(n):
-                states[k + 1] = model.step(states[k], inputs[k], s.dt_s)
         else:
             states = np.zeros((n + 1, model.NX))
             inputs = np.zeros((n, model.NU))
-            states[0] = x0
-            for k in range(n):
-                states[k + 1] = model.step(states[k], inputs[k], s.dt_s)
-        w = []
+        # Anchored on the measured state: the shifted (or zero) inputs rolled out from it.
+        states[0] = x0
+        if self._rti is not None:
+            # The compiled rollout of the same model (N numpy model steps less per solve).
+            return self._rti.rollout(_stage_ordered(states, inputs))
         for k in range(n):
-            w += [states[k], inputs[k]]
-        w.append(states[n])
-        return np.concatenate(w)
+            states[k + 1] = model.step(states[k], inputs[k], s.dt_s)
+        return _stage_ordered(states, inputs)
 
     def parameters(
         self, x0: FloatArray, reference: HorizonReference, home_ned_m: FloatArray

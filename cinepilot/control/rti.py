@@ -139,11 +139,20 @@ def qp_function(mpc: CineMpc) -> ca.Function:
         h += (weight / s) * ca.mtimes(je.T, je)
     h += _LEVENBERG * ca.SX.eye(w.shape[0])
     grad = ca.gradient(nlp["f"], w)
+    # The cost's scale (pixels squared times weights: 1e6 and more) is not the minimiser's
+    # business; normalised (gradient at most 1), HPIPM's absolute tolerances mean something.
+    scale = 1.0 / ca.fmax(1.0, ca.mmax(ca.fabs(grad)))
     # HPIPM reads each stage's dynamics rows as A x_k + B u_k - x_{k+1}: ours are
     # x_{k+1} - f(x_k, u_k), so the QP sees them negated (see dynamics_sign).
     g = nlp["g"] * ca.DM(dynamics_sign(mpc))
     jg = ca.jacobian(g, w)
-    return ca.Function("rti_qp", [w, p], [h, grad, g, jg], ["w", "p"], ["h", "grad", "g", "jg"])
+    return ca.Function(
+        "rti_qp",
+        [w, p],
+        [scale * h, ca.densify(scale * grad), ca.densify(g), jg],
+        ["w", "p"],
+        ["h", "grad", "g", "jg"],
+    )
 
 
 def row_kinds(mpc: CineMpc) -> list[str]:
@@ -180,13 +189,13 @@ def rollout_function(mpc: CineMpc) -> ca.Function:
         out += [x, u]
         x = step(x, u)
     out.append(x)
-    return ca.Function("rti_rollout", [w], [ca.vertcat(*out)], ["w"], ["w_model"])
+    return ca.Function("rti_rollout", [w], [ca.densify(ca.vertcat(*out))], ["w"], ["w_model"])
 
 
 def constraint_function(mpc: CineMpc) -> ca.Function:
     """``(w, p) -> g``: the constraints alone, to check the iterate a step ends on."""
     nlp = mpc._nlp
-    return ca.Function("rti_g", [nlp["x"], nlp["p"]], [nlp["g"]], ["w", "p"], ["g"])
+    return ca.Function("rti_g", [nlp["x"], nlp["p"]], [ca.densify(nlp["g"])], ["w", "p"], ["g"])
 
 
 class RealTimeIteration:
@@ -206,7 +215,7 @@ class RealTimeIteration:
         if compiled:
             compiler = codegen.find_compiler()
             if compiler is not None:
-                fp = {**mpc.fingerprint(), "rti": "gauss-newton-1"}
+                fp = {**mpc.fingerprint(), "rti": "gauss-newton-2"}
 
                 def write(path: str) -> None:
                     cg = ca.CodeGenerator(Path(path).name)
@@ -232,6 +241,8 @@ class RealTimeIteration:
         s = mpc.settings
         n = s.horizon
         self._sign = dynamics_sign(mpc)
+        self._lo = np.zeros(self._sign.shape)
+        self._hi = np.zeros(self._sign.shape)
         h_sp = fn.sparsity_out(0)
         a_sp = fn.sparsity_out(3)
         ng = [model.NX] + [mpc._n_path] * n
@@ -259,6 +270,14 @@ class RealTimeIteration:
                 },
             },
         )
+        self._buffers = _Buffers(self._fn, self._qp, self._rollout, self._g)
+
+    def rollout(self, w: FloatArray) -> FloatArray:
+        """``w`` with its states re-simulated from its x_0 under its inputs."""
+        b = self._buffers
+        b.stepped[:] = w
+        b.roll_out_stepped()
+        return b.w.copy()
 
     def iterate(
         self,
@@ -279,34 +298,119 @@ class RealTimeIteration:
         steps are done (default ``steps``). After ``steps``, the last iterate is
         returned, ``feasible`` if it meets the constraints."""
         settle = steps if settle is None else min(settle, steps)
-        w = w0.copy()
+        b = self._buffers
+        b.w[:] = w0
+        b.p[:] = p
         neg = self._sign < 0
-        lo = np.where(neg, -ubg, lbg)
-        hi = np.where(neg, -lbg, ubg)
-        g = np.zeros(0)
+        np.copyto(self._lo, np.where(neg, -ubg, lbg))
+        np.copyto(self._hi, np.where(neg, -lbg, ubg))
         feasible = False
         for done in range(1, steps + 1):
-            h, grad, g_dm, jg = self._fn(w, p)
-            g = np.asarray(g_dm, dtype=float).reshape(-1)
-            # The cost's scale (pixels squared times weights: 1e6 and more) is not the
-            # minimiser's business; normalised, HPIPM's absolute tolerances mean something.
-            scale = 1.0 / max(1.0, float(np.max(np.abs(np.asarray(grad)))))
-            h, grad = h * scale, grad * scale
-            sol = self._qp(h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=lbw - w, ubx=ubw - w)
-            dw = np.asarray(sol["x"], dtype=float).reshape(-1)
-            if not (self._qp.stats().get("success", False) and np.all(np.isfinite(dw))):
-                return RtiResult(w, g, done, qp_ok=False, feasible=False)
-            w = np.asarray(self._rollout(w + dw), dtype=float).reshape(-1)
-            converged = float(np.max(np.abs(dw))) <= step_tol
+            b.qp_data()
+            np.subtract(self._lo, b.g_qp, out=b.lba)
+            np.subtract(self._hi, b.g_qp, out=b.uba)
+            np.subtract(lbw, b.w, out=b.lbx)
+            np.subtract(ubw, b.w, out=b.ubx)
+            if not (b.solve_qp() and np.all(np.isfinite(b.dw))):
+                return RtiResult(b.w.copy(), b.g_qp.copy(), done, qp_ok=False, feasible=False)
+            b.roll_out()  # b.w: the model's trajectory under the stepped inputs
+            converged = float(np.max(np.abs(b.dw))) <= step_tol
             if not (converged or done >= settle):
                 continue  # neither the end nor converged: the feasibility check can wait
             # The NLP's own constraint vector (not negated): the plan must meet it.
-            g = np.asarray(self._g(w, p), dtype=float).reshape(-1)
-            feasible = _within(w, g, lbw, ubw, lbg, ubg, tol)
+            b.constraints()
+            feasible = _within(b.w, b.g, lbw, ubw, lbg, ubg, tol)
             if feasible:
-                return RtiResult(w, g, done, qp_ok=True, feasible=True)
+                return RtiResult(b.w.copy(), b.g.copy(), done, qp_ok=True, feasible=True)
         # The last step is always checked (settle <= steps): g is the NLP's at w.
-        return RtiResult(w, g, steps, qp_ok=True, feasible=feasible)
+        return RtiResult(b.w.copy(), b.g.copy(), steps, qp_ok=True, feasible=feasible)
+
+
+class _Buffers:
+    """The iteration's arrays, bound once to the compiled functions' and the QP's own
+    argument and result memory (CasADi's ``Function.buffer``): a step passes no array
+    through Python's call machinery (measured at N = 5: QP data and QP 0.41 ms a step
+    against 0.71 ms through ``Function.__call__``, the same result to the last bit)."""
+
+    def __init__(
+        self, fn: ca.Function, qp: ca.Function, rollout: ca.Function, g_fn: ca.Function
+    ) -> None:
+        nw = fn.sparsity_in(0).numel()
+        self.w = np.zeros(nw)
+        self.p = np.zeros(fn.sparsity_in(1).numel())
+        self.h = np.zeros(fn.sparsity_out(0).nnz())
+        self.grad = np.zeros(nw)
+        self.g_qp = np.zeros(fn.sparsity_out(2).numel())
+        self.jg = np.zeros(fn.sparsity_out(3).nnz())
+        self.lba = np.zeros(self.g_qp.shape)
+        self.uba = np.zeros(self.g_qp.shape)
+        self.lbx = np.zeros(nw)
+        self.ubx = np.zeros(nw)
+        self.dw = np.zeros(nw)
+        self.stepped = np.zeros(nw)
+        self.g = np.zeros(g_fn.sparsity_out(0).numel())
+        self._fn = _Bound(fn, [self.w, self.p], [self.h, self.grad, self.g_qp, self.jg])
+        qp_in = {"h": self.h, "g": self.grad, "a": self.jg, "lba": self.lba, "uba": self.uba}
+        qp_in |= {"lbx": self.lbx, "ubx": self.ubx}
+        self._qp = _Bound(
+            qp,
+            [qp_in.get(name) for name in qp.name_in()],
+            [self.dw if name == "x" else None for name in qp.name_out()],
+        )
+        self._roll = _Bound(rollout, [self.stepped], [self.w])
+        self._g = _Bound(g_fn, [self.w, self.p], [self.g])
+
+    def qp_data(self) -> None:
+        self._fn.run()
+
+    def solve_qp(self) -> bool:
+        """The QP at the current data into ``dw``: True where HPIPM says it succeeded."""
+        self._qp.run()
+        return bool(self._qp.buffer.stats().get("success", False))
+
+    def roll_out(self) -> None:
+        np.add(self.w, self.dw, out=self.stepped)
+        self._roll.run()
+
+    def roll_out_stepped(self) -> None:
+        self._roll.run()
+
+    def constraints(self) -> None:
+        self._g.run()
+
+
+class _Bound:
+    """``fn``'s evaluation buffer over fixed arrays (each one the nonzeros of its argument
+    or result; None: a zero argument or a discarded result, owned here). The pointers are
+    set again before every evaluation: CasADi's conic (HPIPM) rewrites the buffer's result
+    pointers when it runs, and from its second evaluation on left ``x`` unwritten (found
+    here: the second QP of an iteration returned the first one's step)."""
+
+    def __init__(
+        self, fn: ca.Function, args: list[FloatArray | None], results: list[FloatArray | None]
+    ) -> None:
+        self.name = fn.name()
+        self.buffer, self._run = fn.buffer()
+        self._args = [_checked(fn.name_in(i), fn.sparsity_in(i), a) for i, a in enumerate(args)]
+        self._results = [
+            _checked(fn.name_out(i), fn.sparsity_out(i), r) for i, r in enumerate(results)
+        ]
+
+    def run(self) -> None:
+        buf = self.buffer
+        for i, arr in enumerate(self._args):
+            buf.set_arg(i, memoryview(arr))  # type: ignore[arg-type, call-arg]
+        for i, arr in enumerate(self._results):
+            buf.set_res(i, memoryview(arr))  # type: ignore[arg-type, call-arg]
+        self._run()
+
+
+def _checked(name: str, sp: ca.Sparsity, arr: FloatArray | None) -> FloatArray:
+    if arr is None:
+        return np.zeros(sp.nnz())
+    if arr.shape != (sp.nnz(),) or arr.dtype != np.float64 or not arr.flags.c_contiguous:
+        raise ValueError(f"buffer for {name}: {arr.shape} {arr.dtype}, needs ({sp.nnz()},)")
+    return arr
 
 
 def _within(
