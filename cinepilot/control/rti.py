@@ -39,16 +39,17 @@ if TYPE_CHECKING:
 
 #: Levenberg term on the Gauss-Newton Hessian: the state blocks are only semidefinite.
 _LEVENBERG = 1e-6
-#: HPIPM's stopping residuals on the normalised QP (gradient scaled to at most 1): an SQP
-#: step needs no more, the next step (or tick) linearises again, and the states flown are
-#: the model's rollout of the inputs whatever the equality residual. 1e-5 against 1e-8
-#: (interleaved `cinepilot bench` runs of the default at N = 5, 300 seeded + recorded
-#: problems): p50 2.3-2.5 / p99 3.3-3.6 ms against 2.5-3.0 / 5.0-8.1 ms, the tail's long QPs
-#: cut (HPIPM's speed-mode defaults, 1e-6 stationarity and 1e-8 for the rest, with 1e-6 for
-#: inequalities and complementarity: p99 3.5-4.1 ms); the offline whole script (sim.toml)
-#: the same to 0.1 px and 0.01 m, `evaluate -c paper` within its run-to-run spread. 1e-2
-#: loses seq. 5 (166 px).
-_QP_RESIDUAL_MAX = 1e-5
+#: HPIPM in its "speed_abs" mode: the QP solved in absolute form, no residuals computed,
+#: done when the complementarity (the barrier parameter) is below this on the normalised QP
+#: (gradient scaled to at most 1). An SQP step needs no more: the next step (or tick)
+#: linearises again, and the states flown are the model's rollout of the inputs. Measured
+#: (`cinepilot bench`, interleaved runs, the buffered iteration): N = 5 p50 1.32-1.34 ms
+#: against 1.46-2.06 in the "speed" mode with residuals of 1e-5, N = 20 p50 5.2-5.3 against
+#: 6.5-6.7; the offline whole script (sim.toml) the same to 0.1 px and 0.01 m. With 1e-5 in
+#: this mode the steps were visibly coarser (seq. 3 11 -> 17 px offline). Before, the
+#: "speed" mode's residuals: 1e-8 for all four p99 5.0-8.1 ms, 1e-5 3.3-3.6 ms; 1e-2 lost
+#: seq. 5 (166 px).
+_QP_COMPLEMENTARITY_MAX = 1e-7
 
 
 @dataclass(frozen=True)
@@ -259,14 +260,11 @@ class RealTimeIteration:
                 # Infinite bounds become +-1e4 (no variable or step comes near): HPIPM's
                 # default 1e8 leaves a complementarity residual it never gets under.
                 "inf": 1e4,
-                # Residuals of the normalised QP (see _QP_RESIDUAL_MAX).
+                # See _QP_COMPLEMENTARITY_MAX.
                 "hpipm": {
                     "iter_max": 50,
-                    "mode": "speed",
-                    "res_g_max": _QP_RESIDUAL_MAX,
-                    "res_b_max": _QP_RESIDUAL_MAX,
-                    "res_d_max": _QP_RESIDUAL_MAX,
-                    "res_m_max": _QP_RESIDUAL_MAX,
+                    "mode": "speed_abs",
+                    "res_m_max": _QP_COMPLEMENTARITY_MAX,
                 },
             },
         )
