@@ -312,6 +312,22 @@ def step_gimbal(
     return GimbalState(pitch_rad=p, yaw_rad=y, pitch_rate_rad_s=p_rate, yaw_rate_rad_s=y_rate)
 
 
+def servo_demand(
+    state: GimbalState, pitch: AxisTarget, yaw: AxisTarget, limits: GimbalLimits
+) -> tuple[float, float]:
+    """ArduPilot's servo mount (AP_Mount_Servo): the (tilt, body-frame pan) it demands. An
+    angle target is demanded at once (written to the servos on every update, no slew),
+    clamped to the mount's range; an axis without one keeps ``state``'s angle (a rate
+    target is integrated there by :func:`step_gimbal`). ``yaw`` in the body frame."""
+    tilt = state.pitch_rad
+    if pitch.angle_rad is not None:
+        tilt = _clip(pitch.angle_rad, limits.pitch_min_rad, limits.pitch_max_rad)
+    pan = state.yaw_rad
+    if yaw.angle_rad is not None:
+        pan = _clip(yaw.angle_rad, limits.yaw_min_rad, limits.yaw_max_rad)
+    return tilt, pan
+
+
 @dataclass(frozen=True)
 class LensLimits:
     """Zoom and focus ranges and motor speeds (full travel fraction per second).

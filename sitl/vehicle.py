@@ -671,12 +671,8 @@ class MockVehicle:
             if _MODE_KINDS.get(self._mode) is ModeKind.LAND:
                 self._armed = False  # both autopilots disarm after touchdown in LAND
 
-        yaw_target = self._gimbal_yaw
-        if self._gimbal_yaw_earth and yaw_target.angle_rad is not None:
-            body = physics.wrap_pi(yaw_target.angle_rad - self._copter.yaw_rad)
-            yaw_target = AxisTarget(angle_rad=body, rate_rad_s=yaw_target.rate_rad_s)
         self._gimbal = physics.step_gimbal(
-            self._gimbal, self._gimbal_pitch, yaw_target, cfg.gimbal, self._dt_s
+            self._gimbal, self._gimbal_pitch, self._gimbal_body_yaw(), cfg.gimbal, self._dt_s
         )
         self._lens = physics.step_lens(
             self._lens, self._zoom_goal, self._focus_goal, cfg.lens, self._dt_s
@@ -1324,15 +1320,17 @@ class MockVehicle:
         angle target is demanded at once (AP_Mount_Servo writes it to the servos on every
         update, no slew), clamped to the mount's range; a rate target is integrated, which
         the gimbal state here does."""
-        g, lim = self._gimbal, self.config.gimbal
-        tilt, pan = g.pitch_rad, g.yaw_rad
-        if self._gimbal_pitch.angle_rad is not None:
-            tilt = min(max(self._gimbal_pitch.angle_rad, lim.pitch_min_rad), lim.pitch_max_rad)
-        yaw = self._gimbal_yaw.angle_rad
-        if yaw is not None:
-            body = physics.wrap_pi(yaw - self._copter.yaw_rad) if self._gimbal_yaw_earth else yaw
-            pan = min(max(body, lim.yaw_min_rad), lim.yaw_max_rad)
-        return tilt, pan
+        return physics.servo_demand(
+            self._gimbal, self._gimbal_pitch, self._gimbal_body_yaw(), self.config.gimbal
+        )
+
+    def _gimbal_body_yaw(self) -> AxisTarget:
+        """The yaw target in the body frame (an earth-frame angle turned by the heading)."""
+        yaw = self._gimbal_yaw
+        if self._gimbal_yaw_earth and yaw.angle_rad is not None:
+            body = physics.wrap_pi(yaw.angle_rad - self._copter.yaw_rad)
+            return AxisTarget(angle_rad=body, rate_rad_s=yaw.rate_rad_s)
+        return yaw
 
     def _msg_gimbal_device_status(self) -> Any:
         g = self._gimbal

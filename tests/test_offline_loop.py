@@ -22,14 +22,16 @@ from cinepilot.evaluation.offline import (
     link_gimbal_targets,
     script_window,
     sequence_window,
+    step_mount,
 )
 from sitl import physics
 
 #: seq. 5 (the cowboy shot) image error bound, px, over its second half. Measured on
-#: sim.toml, seed 0, the whole script in one flight: 31.4 px with 20 ms (this test); the
-#: flight has two outcomes that a 10 ms change of latency switches between (the camera
-#: 8 m or 25 m off its distance): 24-42 px over fixed latencies of 0-100 ms, 27-41 px with
-#: the measured one. 50 px is above both, so a change elsewhere that flips the outcome
+#: sim.toml, seed 0, the whole script in one flight, fixed latencies of 0 / 20 / 50 ms:
+#: ArduPilot's servo mount 18.2 / 18.7 / 19.9 px, PX4's gimbal 21.8 / 21.7 / 21.9 px
+#: (when this loop slewed the gimbal for both flavours, the flight had two outcomes that a
+#: 10 ms change of latency switched between, the camera 8 m or 25 m off its distance:
+#: 24-42 px). 50 px is above all of them, so a change elsewhere that flips the outcome
 #: does not fail this; a gimbal law that loses the woman is far above (rates alone, with
 #: no angle feedback: 771 px here; the issue saw 87-277 px in `cinepilot sim`).
 SEQ5_IMAGE_BOUND_PX = 50.0
@@ -61,14 +63,32 @@ def test_gimbal_law_drives_the_camera_to_the_commanded_attitude(flavour):
     gimbal = physics.GimbalState(pitch_rad=0.1, yaw_rad=-0.5)
     limits = physics.GimbalLimits()
     vehicle_yaw, dt = 1.0, 0.01
-    for _ in range(300):
+    for i in range(300):
         vehicle_yaw += 0.2 * dt
         p, y = gimbal_body_targets(pitch, yaw_earth, vehicle_yaw)
-        gimbal = physics.step_gimbal(gimbal, p, y, limits, dt)
+        gimbal = step_mount(gimbal, p, y, limits, dt, flavour)
+        camera_yaw = math.remainder(vehicle_yaw + gimbal.yaw_rad - 2.0, 2.0 * math.pi)
+        if i == 0:
+            # ArduPilot's servo mount is on its targets at once; PX4's gimbal slews.
+            on_target = gimbal.pitch_rad == pytest.approx(-0.4) and abs(camera_yaw) < 1e-9
+            assert on_target is (flavour == "ardupilot")
     assert gimbal.pitch_rad == pytest.approx(-0.4, abs=1e-3)
-    camera_yaw = math.remainder(vehicle_yaw + gimbal.yaw_rad - 2.0, 2.0 * math.pi)
     # An angle loop with a moving base lags by rate / gain: 0.2 rad/s / 5 1/s.
-    assert abs(camera_yaw) <= 0.2 / limits.kp_angle_1_s + 1e-3
+    lag = 0.0 if flavour == "ardupilot" else 0.2 / limits.kp_angle_1_s
+    assert abs(camera_yaw) <= lag + 1e-3
+
+
+def test_servo_demand_takes_angle_targets_at_once_and_keeps_rate_axes():
+    # The offline loop and the mock ArduPilot's report (tested against the link in
+    # test_vehicle_link) share physics.servo_demand: angle targets demanded at once and
+    # clamped to the mount's range; an axis with only a rate target keeps the state.
+    limits = physics.GimbalLimits()
+    state = physics.GimbalState(pitch_rad=-0.2, yaw_rad=0.3)
+    far = physics.AxisTarget(angle_rad=-3.0)
+    tilt, pan = physics.servo_demand(state, far, physics.AxisTarget(angle_rad=0.5), limits)
+    assert (tilt, pan) == (limits.pitch_min_rad, 0.5)
+    rate_only = physics.AxisTarget(rate_rad_s=0.4)
+    assert physics.servo_demand(state, rate_only, rate_only, limits) == (-0.2, 0.3)
 
 
 def test_no_gimbal_law_for_an_unknown_autopilot():

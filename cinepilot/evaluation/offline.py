@@ -148,6 +148,27 @@ def gimbal_body_targets(
     return pitch, physics.AxisTarget(angle_rad=body, rate_rad_s=yaw_earth.rate_rad_s)
 
 
+def step_mount(
+    gimbal: physics.GimbalState,
+    pitch: physics.AxisTarget,
+    yaw: physics.AxisTarget,
+    limits: physics.GimbalLimits,
+    dt_s: float,
+    flavour: Flavour,
+) -> physics.GimbalState:
+    """One physics step of the camera mount as the mock has it per flavour (body-frame
+    targets). PX4's gimbal slews towards its angle targets (physics.step_gimbal).
+    ArduPilot's servo mount puts the camera on its angle targets at once, as the mock and
+    the firmware report it (physics.servo_demand): with the slewing model here the
+    offline camera trailed the live one by ~0.2 s at every turn (seq. 5 image 21.7 px
+    offline against 15.1 in `cinepilot sim`, 18.5 with the servo mount)."""
+    gimbal = physics.step_gimbal(gimbal, pitch, yaw, limits, dt_s)
+    if flavour == "ardupilot":
+        tilt, pan = physics.servo_demand(gimbal, pitch, yaw, limits)
+        gimbal = replace(gimbal, pitch_rad=tilt, yaw_rad=pan)
+    return gimbal
+
+
 def fly(
     config: CinepilotConfig,
     controller: Controller,
@@ -299,7 +320,7 @@ def fly(
                 )  # fmt: skip
         copter = physics.step_copter(copter, target, copter_limits, dt, motors_on=True)
         pitch_t, yaw_t = gimbal_body_targets(gimbal_pitch, gimbal_yaw_earth, copter.yaw_rad)
-        gimbal = physics.step_gimbal(gimbal, pitch_t, yaw_t, gimbal_limits, dt)
+        gimbal = step_mount(gimbal, pitch_t, yaw_t, gimbal_limits, dt, law)
         lens.step(dt)
     return log
 
