@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from cinepilot.core import costs
@@ -16,6 +16,9 @@ CAMERA = CameraModel()
 
 
 @given(st.floats(0.0, 1e4), st.floats(1.0, 100.0))
+# Found by this test (CI): sqrt(e^2 + delta^2) - delta lost digits for a small e.
+@example(6.103515625e-05, 98.0)
+@example(0.00390625, 98.0)
 def test_pseudo_huber_is_the_square_near_zero_and_linear_far_off(e, delta):
     value = float(costs.pseudo_huber(e * e, delta))
     assert 0.0 <= value <= e * e * (1.0 + 1e-9) + 1e-12

@@ -117,7 +117,7 @@ def objective_from_residuals(mpc: CineMpc, w: Any, p: Any) -> Any:
     r, huber = residuals(mpc, w, p)
     f = ca.sumsqr(r)
     for e, weight, eps in huber:
-        f += weight * (ca.sqrt(ca.sumsqr(e) + eps * eps) - eps)
+        f += weight * costs.smooth_norm_minus_eps(ca.sumsqr(e), eps)
     return f
 
 

@@ -98,10 +98,17 @@ def image_cost(
 
 def pseudo_huber(e2: Any, delta: float | None) -> Any:
     """``2 delta (sqrt(e2 + delta^2) - delta)``: ``e2`` near zero, ``2 delta |e|`` far off;
-    ``e2`` itself when ``delta`` is None."""
+    ``e2`` itself when ``delta`` is None. Written as ``2 delta e2 / (sqrt(e2 + delta^2) +
+    delta)`` (the same function): the difference of two near-equal roots lost digits for a
+    small ``e2`` (3.5e-4 relative at e = 6e-5 px, delta = 98, found by the property test)."""
     if delta is None:
         return e2
-    return 2.0 * delta * (B.sqrt(e2 + delta * delta) - delta)
+    return 2.0 * delta * smooth_norm_minus_eps(e2, delta)
+
+
+def smooth_norm_minus_eps(e2: Any, eps: float) -> Any:
+    """``sqrt(e2 + eps^2) - eps`` without the cancellation: ``e2 / (sqrt(e2 + eps^2) + eps)``."""
+    return e2 / (B.sqrt(e2 + eps * eps) + eps)
 
 
 def projection_error_px(
@@ -129,7 +136,7 @@ def rotation_cost(rotation: Any, desired_rotation: Any, weight: Any, smoothing: 
     Behaves like the paper's plain norm away from zero and is smooth at zero.
     """
     e2 = rotation_error_sq(rotation, desired_rotation)
-    return weight * (B.sqrt(e2 + smoothing * smoothing) - smoothing)
+    return weight * smooth_norm_minus_eps(e2, smoothing)
 
 
 def distance_m(camera_ned_m: Any, target_ned_m: Any) -> Any:
