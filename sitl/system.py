@@ -80,6 +80,11 @@ class System:
         return self.setpoints() - before
 
 
+#: How long a test may wait for the daemon's solver to be built: a first build compiles
+#: its C code (10-25 s a library here, three libraries); the wait ends when it is ready.
+SOLVER_BUILD_TIMEOUT_S = 600.0
+
+
 @contextlib.asynccontextmanager
 async def flying_system(
     tmp_path: Path,
@@ -114,6 +119,10 @@ async def flying_system(
         asyncio.create_task(lens_node.run(stop_world)),
     ]
     try:
+        # The solver first: on a cold cache its code compiles at start (measured 40 s for
+        # the three libraries on a loaded CI machine, which ate the engagement's 40 s).
+        await system.wait(lambda: daemon.mpc is not None or daemon_task.done(),
+                          SOLVER_BUILD_TIMEOUT_S, "the solver")  # fmt: skip
         await system.wait(lambda: system.state() is Engagement.ENGAGED, 40.0, "engagement")
         yield system
     finally:
