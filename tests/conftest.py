@@ -5,28 +5,63 @@ The MPC runs on compiled solver code by default; compiling a problem shape takes
 shares one solver cache: each shape is compiled once per run, not once per test. A fresh
 directory per run keeps CI honest (a fresh machine has an empty cache); set
 CINEPILOT_SOLVER_CACHE to reuse one across runs.
+
+Most tests keep one core busy; the problems of the two shipped configs that the flights
+and the evaluation fly (``sim`` and ``paper``, each its fatrop, real-time-iteration and
+Ipopt code) are compiled meanwhile by ``cinepilot build-solver`` in a background process
+on the other core. A test that needs one of them before it is done waits for it on the
+cache's lock (codegen.ensure_library), as it would for its own build.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import subprocess
+import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
 _SESSION_CACHE: tempfile.TemporaryDirectory[str] | None = None
+_PREFETCH: subprocess.Popen[bytes] | None = None
+
+#: Build the shipped configs' solver code, one after the other (one core).
+_PREFETCH_CODE = """
+from cinepilot.cli import main
+from cinepilot.config.shipped import shipped_config_path
+for name in ("sim", "paper"):
+    main(["build-solver", "-c", str(shipped_config_path(name))])
+"""
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    global _SESSION_CACHE
+    global _SESSION_CACHE, _PREFETCH
     if not os.environ.get("CINEPILOT_SOLVER_CACHE"):
         _SESSION_CACHE = tempfile.TemporaryDirectory(prefix="cinepilot-solver-cache-")
         # Before any test imports the MPC; subprocesses inherit it.
         os.environ["CINEPILOT_SOLVER_CACHE"] = _SESSION_CACHE.name
+        _PREFETCH = subprocess.Popen(
+            [sys.executable, "-c", _PREFETCH_CODE],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,  # its own group: the compiler it runs goes with it
+        )
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
-    global _SESSION_CACHE
+    global _SESSION_CACHE, _PREFETCH
+    if _PREFETCH is not None:
+        # Done long before the last test on a full run; a short selection stops it.
+        if _PREFETCH.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(_PREFETCH.pid, signal.SIGKILL)
+        _PREFETCH.wait()
+        _PREFETCH = None
     if _SESSION_CACHE is not None:
         os.environ.pop("CINEPILOT_SOLVER_CACHE", None)
         _SESSION_CACHE.cleanup()
@@ -36,7 +71,6 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     """How much of the run went into compiling solver code (it counts against CI)."""
     import json
-    from pathlib import Path
 
     if _SESSION_CACHE is None:
         return
@@ -47,3 +81,43 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
         terminalreporter.write_line(
             f"solver code compiled {len(infos)}x, {total:.0f} s in all: {names}"
         )
+
+
+#: The mock flights of tests/test_sim_e2e.py (each backend with each autopilot flavour);
+#: tests/test_report.py reads the first one's log.
+SIM_FLIGHTS = (("pymavlink", "ardupilot"), ("pymavlink", "px4"), ("mavsdk", "px4"),
+               ("mavsdk", "ardupilot"))  # fmt: skip
+SIM_FLIGHT_SCRIPT_S = 16
+
+
+@dataclass(frozen=True)
+class SimFlight:
+    out: Path
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture(scope="session")
+def sim_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], SimFlight]:
+    """``cinepilot sim`` flown once per backend and flavour, two flights at a time.
+
+    Each flight is its own set of processes on its own free loopback ports, and waits
+    on its own events (engagement, the end of the script, touchdown), so two share the
+    machine's two cores without changing what they assert; most of a flight is waiting
+    (its start, the take-off, 16 s of script, the landing), and two at a time take half
+    the wall time of one after the other.
+    """
+
+    def fly(combo: tuple[str, str]) -> SimFlight:
+        backend, autopilot = combo
+        out = tmp_path_factory.mktemp(f"sim-{backend}-{autopilot}") / "run"
+        proc = subprocess.run(
+            [sys.executable, "-m", "cinepilot", "sim", "--duration", str(SIM_FLIGHT_SCRIPT_S),
+             "--no-frames", "--backend", backend, "--autopilot", autopilot, "--out", str(out)],
+            capture_output=True, text=True, timeout=240, cwd=out.parent,
+        )  # fmt: skip
+        return SimFlight(out, proc.returncode, proc.stdout, proc.stderr)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip(SIM_FLIGHTS, pool.map(fly, SIM_FLIGHTS), strict=True))

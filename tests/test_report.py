@@ -1,7 +1,8 @@
 """`cinepilot report`: a simulated flight's log turned into facts, metrics and plots.
 
-One short `cinepilot sim` (real processes over loopback) feeds every test; a copy of its
-log cut at 60 % of its bytes stands for a log left by a crash.
+One short `cinepilot sim` (real processes over loopback: the session's first mock flight,
+tests/conftest.py) feeds every test; a copy of its log cut at 60 % of its bytes stands
+for a log left by a crash.
 """
 
 from __future__ import annotations
@@ -10,23 +11,20 @@ import contextlib
 import io
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from cinepilot.cli import main
+from tests.conftest import SIM_FLIGHT_SCRIPT_S, SIM_FLIGHTS
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("sim")
-    cmd = [sys.executable, "-m", "cinepilot", "sim", "--duration", "12", "--no-frames",
-           "--out", str(out)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=out)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    logs = [p for p in out.glob("flight-*.mcap") if re.fullmatch(r"flight-[\d-]+\.mcap", p.name)]
+def flight(sim_flights) -> Path:
+    run = sim_flights[SIM_FLIGHTS[0]]
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    pattern = re.compile(r"flight-[\d-]+\.mcap")
+    logs = [p for p in run.out.glob("flight-*.mcap") if pattern.fullmatch(p.name)]
     assert len(logs) == 1
     return logs[0]
 
@@ -54,7 +52,7 @@ def test_log_facts(full, flight):
     for name in ("/status", "/events", "/plan", "/commands/setpoint", "/vehicle/state"):
         assert channels[name] > 0
     assert full["messages"] == sum(channels.values())
-    assert full["duration_s"] > 12.0
+    assert full["duration_s"] > SIM_FLIGHT_SCRIPT_S
     assert full["script_start_s"] is not None and full["stop_s"] > full["script_start_s"]
 
 
@@ -76,7 +74,7 @@ def test_engagement_and_commands(full):
 
 
 def test_metrics_and_plots(full):
-    # 12 s of script after the sim's setup: sequence 2 (0-15 s script time) is flown
+    # 16 s of script after the sim's setup: sequence 2 (0-15 s script time) is flown
     # whole, the next one in part.
     seqs = full["sequences"]
     assert seqs, "no sequence scored"

@@ -1,32 +1,27 @@
 """`cinepilot sim` end to end: separate processes over real loopback sockets, each backend
-and each autopilot flavour; the outcome read from summary.json and the flight log."""
+and each autopilot flavour; the outcome read from summary.json and the flight log.
+
+The flights are flown by the session's ``sim_flights`` fixture (tests/conftest.py), two at
+a time; each test here checks one of them."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
 from cinepilot.recorder.mcap_log import read_flight
+from tests.conftest import SIM_FLIGHTS
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(600)
 
 
-@pytest.mark.parametrize(
-    ("backend", "autopilot"),
-    [("pymavlink", "ardupilot"), ("pymavlink", "px4"), ("mavsdk", "px4"), ("mavsdk", "ardupilot")],
-)
-def test_sim_flies_the_shot(tmp_path, backend, autopilot):
-    out = tmp_path / "run"
-    proc = subprocess.run(
-        [sys.executable, "-m", "cinepilot", "sim", "--duration", "16", "--no-frames",
-         "--backend", backend, "--autopilot", autopilot, "--out", str(out)],
-        capture_output=True, text=True, timeout=240,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert str(out) in proc.stdout  # the folder is named on screen
+@pytest.mark.parametrize(("backend", "autopilot"), SIM_FLIGHTS)
+def test_sim_flies_the_shot(sim_flights, backend, autopilot):
+    flight = sim_flights[(backend, autopilot)]
+    out = flight.out
+    assert flight.returncode == 0, flight.stdout[-3000:] + flight.stderr[-3000:]
+    assert str(out) in flight.stdout  # the folder is named on screen
     summary = json.loads((out / "summary.json").read_text())
     assert summary["engaged_fraction"] > 0.9
     assert summary["setpoints_sent"] > 200  # 20 Hz over the shot
