@@ -53,6 +53,12 @@ def test_min_distance_geofence_altitude_speed_acceleration():
     assert {"speed", "acceleration"} <= set(why)
     assert np.linalg.norm(out.velocity_ned_m_s) == pytest.approx(LIMITS.max_speed_m_s)
     assert out.acceleration_ned_m_s2[0] == LIMITS.max_acceleration_m_s2
+    # The horizontal limit is on the norm (the tilt): each axis inside, the sum over.
+    a = 0.8 * LIMITS.max_acceleration_m_s2
+    out, why = clamp_vehicle_setpoint(setpoint(a=(a, -a, 0.0)), LIMITS, HOME)
+    assert "acceleration" in why
+    assert np.hypot(*out.acceleration_ned_m_s2[:2]) == pytest.approx(LIMITS.max_acceleration_m_s2)
+    assert out.acceleration_ned_m_s2[0] == pytest.approx(-out.acceleration_ned_m_s2[1])
 
 
 finite = st.floats(-1e6, 1e6)
@@ -69,7 +75,9 @@ def test_whatever_goes_in_what_comes_out_is_within_limits(p, v, a, yaw):
     assert LIMITS.altitude_m.low - 1e-9 <= -pos[2] <= LIMITS.altitude_m.high + 1e-9
     assert np.hypot(pos[0], pos[1]) <= LIMITS.geofence_radius_m + 1e-9
     assert np.linalg.norm(out.velocity_ned_m_s) <= LIMITS.max_speed_m_s + 1e-9
-    assert np.all(np.abs(out.acceleration_ned_m_s2) <= LIMITS.max_acceleration_m_s2)
+    acc = out.acceleration_ned_m_s2
+    assert np.hypot(acc[0], acc[1]) <= LIMITS.max_acceleration_m_s2 * (1.0 + 1e-12)
+    assert abs(acc[2]) <= LIMITS.acceleration_box_m_s2[2]
     assert -math.pi <= out.yaw_rad <= math.pi
 
 

@@ -163,7 +163,8 @@ def test_limits_hold_over_a_closed_loop():
             for tr in ref.steps[k - 1].targets:
                 assert np.linalg.norm(s[model.P] - tr.position_ned_m) >= 3.0 - 1e-3
         u = plan.inputs
-        assert np.all(np.abs(u[:, model.ACC]) <= safety.max_acceleration_m_s2 + 1e-6)
+        assert np.all(np.hypot(u[:, 0], u[:, 1]) <= safety.max_acceleration_m_s2 + 1e-6)
+        assert np.all(np.abs(u[:, 2]) <= safety.acceleration_box_m_s2[2] + 1e-6)
         assert np.all(np.abs(u[:, model.OMEGA]) <= safety.max_gimbal_rate_rad_s + 1e-6)
         assert np.all(np.abs(u[:, 6]) <= lens.focal_rate_mm_s + 1e-6)
         x = plan.states[1]
@@ -271,6 +272,42 @@ def test_an_axis_faster_than_one_step_can_brake_recovers(mode):
     assert result.inputs[0, 1] == pytest.approx(mpc.settings.safety.max_acceleration_m_s2, abs=0.1)
 
 
+def test_the_horizontal_polygon_lies_within_the_norm_and_close_to_it():
+    # Support radius of the polygon (axis faces: the input bounds; the others: the rows)
+    # in every direction: never over the norm bound, and within 2 % of it.
+    a = 1.5
+    face = model.horizontal_face_m_s2(a)
+    normals = np.vstack([np.eye(2), model.HORIZONTAL_ACCELERATION_DIRECTIONS])
+    normals = np.vstack([normals, -normals])
+    for t in np.linspace(0.0, 2.0 * math.pi, 3601):
+        d = np.array([math.cos(t), math.sin(t)])
+        along = normals @ d
+        radius = float(np.min(face / along[along > 1e-12]))
+        assert 0.98 * a <= radius <= a + 1e-12
+
+
+@pytest.mark.parametrize(("mode", "solver"), [("rti", "fatrop"), ("full", "ipopt")])
+def test_diagonal_braking_keeps_the_horizontal_norm(mode, solver):
+    # Too fast along a diagonal: the plan brakes at full authority, and the horizontal
+    # acceleration's norm (the tilt) stays within max_acceleration_m_s2. With a box of
+    # +-a per axis the first input was (-a, -a), sqrt(2) times the limit. (fatrop's full
+    # solve, cold, does not converge on this one in 600 iterations; the daemon's RTI
+    # does, and its Ipopt rescue.)
+    safety = SafetyLimits(max_speed_m_s=3.0, max_acceleration_m_s2=2.0)
+    mpc = CineMpc(MpcSettings(mode=mode, solver=solver, safety=safety), CAMERA)
+    x = start_state()
+    x[model.V] = [3.0, 3.0, 0.0]
+    target = x[model.P] + np.array([-8.0, -8.0, 1.5])
+    step = StepReference(targets=(TargetReference("man", target),))
+    result = mpc.solve(x, constant_reference(mpc.horizon, step), 0.0)
+    assert isinstance(result, Plan), getattr(result, "message", "")
+    a = result.inputs[:, model.ACC]
+    horizontal = np.hypot(a[:, 0], a[:, 1])
+    assert np.all(horizontal <= safety.max_acceleration_m_s2 + 1e-6)
+    assert horizontal[0] >= 0.98 * safety.max_acceleration_m_s2
+    assert a[0, 0] < 0.0 and a[0, 1] < 0.0
+
+
 def test_zero_time_budget_flies_the_rest_of_the_previous_plan(mpc):
     step = StepReference(focus=FocusReference(4.0, 7.0, 10.0, 10.0))
     ref = constant_reference(mpc.horizon, step)
@@ -314,7 +351,16 @@ def test_braking_fallback_stops_the_vehicle():
     plan = hold_plan(x, 0.0, 0.3, 10, 2.0)
     assert np.allclose(plan.states[-1][model.V], 0.0, atol=1e-9)
     assert np.allclose(plan.states[:, model.LENS], x[model.LENS])
-    assert np.all(np.abs(plan.inputs[:, model.ACC]) <= 2.0 + 1e-12)
+    a = plan.inputs[:, model.ACC]
+    assert np.all(np.hypot(a[:, 0], a[:, 1]) <= 2.0 + 1e-12)
+    assert np.all(np.abs(a[:, 2]) <= 2.0 + 1e-12)
+    # A straight stop: the horizontal braking opposes the velocity at the limit.
+    assert np.hypot(a[0, 0], a[0, 1]) == pytest.approx(2.0)
+    assert np.cross(a[0, :2], x[model.V][:2]) == pytest.approx(0.0, abs=1e-12)
+    # With per-axis limits (north, east, down): the vertical one holds on its own.
+    plan = hold_plan(x, 0.0, 0.3, 10, (2.0, 2.0, 1.0))
+    assert np.allclose(plan.states[-1][model.V], 0.0, atol=1e-9)
+    assert np.all(np.abs(plan.inputs[:, 2]) <= 1.0 + 1e-12)
 
 
 def test_plan_sampling_is_continuous():

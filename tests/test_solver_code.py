@@ -128,7 +128,8 @@ def test_an_iteration_that_ends_infeasible_is_tried_again_from_braking(monkeypat
     assert len(starts) == 2
     stride = model.NX + model.NU
     east_acceleration, east_velocity = model.NX + 1, stride + model.V.start + 1
-    a_max = settings.safety.max_acceleration_m_s2
+    # The plan's own bound along an axis: the face of its horizontal polygon.
+    a_max = settings.safety.plan_acceleration_box_m_s2[1]
     # The second start's first input brakes the east velocity at the limit.
     assert starts[1][east_acceleration] == pytest.approx(a_max)
     assert starts[0][east_acceleration] == pytest.approx(0.0)

@@ -427,7 +427,7 @@ class SafetyConfig(Section):
     max_speed_m_s: PositiveReal = Field(default=_SAFETY.max_speed_m_s, le=30.0)
     """Fastest drone speed, m/s."""
     max_acceleration_m_s2: PositiveReal = Field(default=_SAFETY.max_acceleration_m_s2, le=20.0)
-    """Largest drone acceleration, m/s^2."""
+    """Largest horizontal drone acceleration (its norm, which sets the tilt), m/s^2."""
     max_gimbal_rate_rad_s: PositiveReal = Field(default=_SAFETY.max_gimbal_rate_rad_s, le=10.0)
     """Fastest gimbal rotation, rad/s."""
     gimbal_pitch_min_rad: Real = Field(

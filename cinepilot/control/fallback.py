@@ -7,6 +7,7 @@ its acceleration limit while the gimbal and the lens hold still.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -15,24 +16,42 @@ from cinepilot.control.plan import Plan
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray
 
+#: An acceleration limit: one number for every axis, or (north, east, down) per axis. The
+#: horizontal one bounds the horizontal acceleration's norm (SafetyLimits).
+AccelerationLimit = float | Sequence[float]
 
-def braking_input(x: FloatArray, dt_s: float, max_acceleration_m_s2: float) -> FloatArray:
-    """Input that brings the velocity towards zero as fast as the limit allows; no rotation,
-    no lens motion."""
+
+def braking_input(
+    x: FloatArray, dt_s: float, max_acceleration_m_s2: AccelerationLimit
+) -> FloatArray:
+    """Input that brings the velocity towards zero as fast as the limit allows, along the
+    velocity (a straight stop, its horizontal norm within the horizontal limit, its
+    vertical part within the vertical one); no rotation, no lens motion."""
+    box = np.broadcast_to(np.asarray(max_acceleration_m_s2, dtype=float), (3,))
     u = np.zeros(model.NU)
-    v = x[model.V]
-    u[model.ACC] = np.clip(-v / dt_s, -max_acceleration_m_s2, max_acceleration_m_s2)
+    a = -np.asarray(x[model.V], dtype=float) / dt_s
+    horizontal = float(np.hypot(a[0], a[1]))
+    if horizontal > box[0]:
+        a[0:2] *= box[0] / horizontal
+    a[2] = min(max(a[2], -box[2]), box[2])
+    u[model.ACC] = a
     return u
 
 
 def hold_plan(
-    x: FloatArray, stamp_s: float, dt_s: float, horizon: int, max_acceleration_m_s2: float
+    x: FloatArray,
+    stamp_s: float,
+    dt_s: float,
+    horizon: int,
+    max_acceleration_m_s2: AccelerationLimit,
 ) -> Plan:
     """Brake to a stop and hold; gimbal and lens keep their current state."""
     return _rollout(x, stamp_s, dt_s, horizon, max_acceleration_m_s2, None, kind="hold")
 
 
-def continue_plan(previous: Plan, now_s: float, horizon: int, max_acceleration_m_s2: float) -> Plan:
+def continue_plan(
+    previous: Plan, now_s: float, horizon: int, max_acceleration_m_s2: AccelerationLimit
+) -> Plan:
     """The rest of ``previous`` from ``now_s`` on, then braking: always ``horizon`` steps."""
     x_now, _ = previous.sample(now_s)
     source_end = previous.end_s if previous.kind == "mpc" else previous.source_end_s
@@ -49,7 +68,7 @@ def _rollout(
     stamp_s: float,
     dt_s: float,
     horizon: int,
-    max_acceleration_m_s2: float,
+    max_acceleration_m_s2: AccelerationLimit,
     previous: Plan | None,
     kind: str,
 ) -> Plan:

@@ -48,6 +48,8 @@ _MOTION_PARAMS = 3  # velocity the camera is damped towards (the framed targets'
 _TARGET_PARAMS = 15  # position (3), d*, w_d, desired rotation (9, row-major), w_R
 _POINT_PARAMS = 6  # position (3), desired pixel (2), weight
 _PATH_FIXED = 4  # speed, geofence, pitch, roll
+#: Rows of the horizontal acceleration's polygon per input (model.HORIZONTAL_FACES).
+_ACCELERATION_ROWS = len(model.HORIZONTAL_ACCELERATION_DIRECTIONS)
 
 #: Largest bound or constraint violation of an RTI iterate that is flown (m, m/s, rotation
 #: entries, m^2 for the squared distances): well inside the safety margins.
@@ -141,6 +143,13 @@ def _stage_ordered(states: FloatArray, inputs: FloatArray) -> FloatArray:
     return w
 
 
+def horizontal_acceleration_rows(u: Any) -> Any:
+    """The input's horizontal acceleration along the polygon's non-axis face normals
+    (model.HORIZONTAL_ACCELERATION_DIRECTIONS), each bounded by +-the face distance."""
+    d = model.HORIZONTAL_ACCELERATION_DIRECTIONS
+    return ca.vertcat(*[float(c) * u[0] + float(e) * u[1] for c, e in d])
+
+
 class CineMpc:
     """CineMPC over drone, gimbal and lens. Build once; call :meth:`solve` every tick."""
 
@@ -211,6 +220,9 @@ class CineMpc:
                 dof_terms.append(dof)
                 image_terms.append(image)
                 pose_terms.append(pose)
+            if k < n:
+                g.append(horizontal_acceleration_rows(us[k]))
+                rows += _ACCELERATION_ROWS
             ng.append(rows)
 
         w = []
@@ -475,8 +487,9 @@ class CineMpc:
         n = s.horizon
         inf = math.inf
         lim, lens = s.safety, s.lens
+        face = lim.plan_acceleration_box_m_s2[0]
         u_lo = np.array(
-            [-a for a in lim.acceleration_box_m_s2]
+            [-a for a in lim.plan_acceleration_box_m_s2]
             + [-lim.max_gimbal_rate_rad_s] * 3
             + [-lens.focal_rate_mm_s, -lens.focus_rate_m_s, -lens.f_number_rate_1_s]
         )
@@ -559,6 +572,10 @@ class CineMpc:
                 ubg.append(path_hi.copy())
                 self._target_rows.append(row)
                 row += self._n_path
+            if k < n:
+                lbg.append(np.full(_ACCELERATION_ROWS, -face))
+                ubg.append(np.full(_ACCELERATION_ROWS, face))
+                row += _ACCELERATION_ROWS
         self._lbg = np.concatenate(lbg)
         self._ubg = np.concatenate(ubg)
 
@@ -580,7 +597,7 @@ class CineMpc:
         n = self.horizon
         s = self.settings
         if warm_start is not None and warm_start.dt_s == s.dt_s and now_s < warm_start.end_s:
-            guess_plan = continue_plan(warm_start, now_s, n, s.safety.max_acceleration_m_s2)
+            guess_plan = continue_plan(warm_start, now_s, n, s.safety.plan_acceleration_box_m_s2)
             states = guess_plan.states.copy()
             inputs = guess_plan.inputs.copy()
         else:
@@ -761,7 +778,7 @@ class CineMpc:
             it = _run_rti(iterate)
             rti_iterations = it.iterations if it is not None else 0
             if it is None or not it.feasible:
-                a_max = s.safety.max_acceleration_m_s2
+                a_max = s.safety.plan_acceleration_box_m_s2
                 braking = hold_plan(x0, now_s, s.dt_s, self.horizon, a_max)
                 w_brake = np.clip(self.initial_guess(x0, braking, now_s), lbw, ubw)
                 again = _run_rti(iterate_from(w_brake))
@@ -915,6 +932,11 @@ class CineMpc:
                     bound[k] = z - self._RECOVERY_MARGIN_M
         return lo, hi
 
+    def _plan_acceleration_box(self) -> FloatArray:
+        """What the plan's inputs can do along each axis (north, east, down): the
+        horizontal polygon's face, the vertical bound."""
+        return np.array(self.settings.safety.plan_acceleration_box_m_s2)
+
     def _recoverable_velocity(self, x0: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Per-stage, per-axis bounds on the velocity (N x 3): +-the speed limit, widened
         on an axis where x0 is faster along it than braking at that axis's acceleration
@@ -922,7 +944,7 @@ class CineMpc:
         two steps, and every solve from it was infeasible)."""
         s = self.settings
         vmax, dt = s.safety.max_speed_m_s, s.dt_s
-        box = np.array(s.safety.acceleration_box_m_s2)
+        box = self._plan_acceleration_box()
         k = np.arange(1, self.horizon + 1)[:, None]
         v0 = np.asarray(x0[model.V], dtype=float)[None, :]
         reach = np.abs(v0) - box[None, :] * dt * (k - self._SPEED_RECOVERY_MARGIN_FRACTION)
@@ -939,8 +961,8 @@ class CineMpc:
         vmax, dt = s.safety.max_speed_m_s, s.dt_s
         speed = float(np.linalg.norm(x0[model.V]))
         direction = np.abs(x0[model.V]) / speed if speed > 0.0 else np.zeros(3)
-        box = np.array(s.safety.acceleration_box_m_s2)
-        a = min(s.safety.max_acceleration_m_s2, float(box @ direction))
+        box = self._plan_acceleration_box()
+        a = min(float(box[0]), float(box @ direction))
         k = np.arange(1, self.horizon + 1)
         reachable = speed - a * dt * (k - self._SPEED_RECOVERY_MARGIN_FRACTION)
         return np.asarray(np.maximum(vmax, reachable) ** 2, dtype=float)
@@ -950,9 +972,8 @@ class CineMpc:
         (k = 1..N), metres, less the recovery margin."""
         s = self.settings
         t = s.dt_s * np.arange(1, self.horizon + 1)
-        return np.asarray(
-            0.5 * s.safety.max_acceleration_m_s2 * t * t - self._RECOVERY_MARGIN_M, dtype=float
-        )
+        a = model.horizontal_face_m_s2(s.safety.max_acceleration_m_s2)
+        return np.asarray(0.5 * a * t * t - self._RECOVERY_MARGIN_M, dtype=float)
 
     def _recoverable_fence_sq(self, x0: FloatArray, home: FloatArray) -> FloatArray:
         """Per-stage bound on the squared horizontal distance from home: the geofence, or
@@ -993,13 +1014,13 @@ class CineMpc:
 
     def fallback(self, x0: FloatArray, now_s: float, previous: Plan | None) -> Plan:
         """The rest of the previous plan from ``now_s``, then a hold (braking)."""
-        a_max = self.settings.safety.max_acceleration_m_s2
+        a_max = self.settings.safety.plan_acceleration_box_m_s2
         if previous is not None and now_s < previous.end_s:
             return continue_plan(previous, now_s, self.horizon, a_max)
         return hold_plan(x0, now_s, self.settings.dt_s, self.horizon, a_max)
 
     def _fallback_without_state(self, now_s: float, previous: Plan | None) -> Plan:
-        a_max = self.settings.safety.max_acceleration_m_s2
+        a_max = self.settings.safety.plan_acceleration_box_m_s2
         if previous is not None:
             if now_s < previous.end_s:
                 return continue_plan(previous, now_s, self.horizon, a_max)

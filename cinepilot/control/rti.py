@@ -158,15 +158,28 @@ def qp_function(mpc: CineMpc) -> ca.Function:
 
 def row_kinds(mpc: CineMpc) -> list[str]:
     """What each row of the NLP's constraint vector is: "dynamics", "initial", or the
-    path constraint's name ("distance", "speed", "geofence", "pitch", "roll")."""
+    path constraint's name ("distance", "speed", "geofence", "pitch", "roll",
+    "acceleration")."""
+    return [kind for stage in stage_row_kinds(mpc) for kind in stage]
+
+
+def stage_row_kinds(mpc: CineMpc) -> list[list[str]]:
+    """:func:`row_kinds` stage by stage (k = 0..N), in the order CineMpc builds them: a
+    stage's dynamics, its initial or path constraints, then its input's horizontal
+    acceleration rows ("acceleration")."""
     n = mpc.settings.horizon
     path = ["distance"] * mpc.settings.max_targets + ["speed", "geofence", "pitch", "roll"]
-    kinds: list[str] = []
+    acceleration = ["acceleration"] * len(model.HORIZONTAL_ACCELERATION_DIRECTIONS)
+    stages: list[list[str]] = []
     for k in range(n + 1):
+        kinds: list[str] = []
         if k < n:
             kinds += ["dynamics"] * model.NX
         kinds += ["initial"] * model.NX if k == 0 else path
-    return kinds
+        if k < n:
+            kinds += acceleration
+        stages.append(kinds)
+    return stages
 
 
 def dynamics_sign(mpc: CineMpc) -> FloatArray:
@@ -246,7 +259,7 @@ class RealTimeIteration:
         self._hi = np.zeros(self._sign.shape)
         h_sp = fn.sparsity_out(0)
         a_sp = fn.sparsity_out(3)
-        ng = [model.NX] + [mpc._n_path] * n
+        ng = [sum(1 for kind in stage if kind != "dynamics") for stage in stage_row_kinds(mpc)]
         self._qp = ca.conic(
             "rti_hpipm",
             "hpipm",

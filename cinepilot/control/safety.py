@@ -132,11 +132,12 @@ def clamp_vehicle_setpoint(
     if not -up_max <= v[2] <= down_max:
         v[2] = min(max(v[2], -up_max), down_max)
         reasons.append("vertical_speed")
-    box = np.array(limits.acceleration_box_m_s2)
-    clipped = np.clip(a, -box, box)
-    if not np.array_equal(clipped, a):
+    # The horizontal acceleration's norm (the tilt), then the vertical bound.
+    horizontal_a, cut_a = _clip_norm(a[0:2], limits.max_acceleration_m_s2)
+    vertical = limits.acceleration_box_m_s2[2]
+    if cut_a or not -vertical <= a[2] <= vertical:
         reasons.append("acceleration")
-    a = clipped
+    a = np.array([horizontal_a[0], horizontal_a[1], min(max(a[2], -vertical), vertical)])
     yaw = math.remainder(sp.yaw_rad, 2.0 * math.pi)
     # The vehicle yaws to carry the camera: its rate is bounded by the camera's.
     w = limits.max_gimbal_rate_rad_s

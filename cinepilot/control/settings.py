@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from cinepilot.core import model
+
 SolverName = Literal["fatrop", "ipopt"]
 #: "full": solve to convergence every tick. "rti": real-time iteration, a few solver
 #: iterations per tick from the shifted previous solution (see CineMpc.solve).
@@ -73,10 +75,21 @@ class SafetyLimits:
 
     @property
     def acceleration_box_m_s2(self) -> tuple[float, float, float]:
-        """Per-axis acceleration bound (north, east, down)."""
+        """Per-axis acceleration bound (north, east, down). ``max_acceleration_m_s2``
+        bounds the horizontal acceleration's norm (the airframe's tilt, as the
+        autopilots' own ArduPilot WPNAV_ACCEL and PX4 MPC_ACC_HOR do), so it is also
+        each horizontal axis's bound."""
         a = self.max_acceleration_m_s2
         z = self.max_vertical_acceleration_m_s2
         return (a, a, a if z is None else min(a, z))
+
+    @property
+    def plan_acceleration_box_m_s2(self) -> tuple[float, float, float]:
+        """What a plan's input does at most along each axis (north, east, down): the
+        face of the polygon that bounds its horizontal norm (model.horizontal_face_m_s2),
+        the vertical bound."""
+        face = model.horizontal_face_m_s2(self.max_acceleration_m_s2)
+        return (face, face, self.acceleration_box_m_s2[2])
 
     @property
     def vertical_speed_m_s(self) -> tuple[float, float]:

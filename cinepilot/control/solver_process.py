@@ -308,7 +308,7 @@ class SolverProcess:
         self, state: FloatArray, now_s: float, previous: Plan | None, message: str
     ) -> SolveFailure:
         s = self.settings
-        a_max = s.safety.max_acceleration_m_s2
+        a_max = s.safety.plan_acceleration_box_m_s2
         x = np.asarray(state, dtype=float).reshape(-1)
         if previous is not None and now_s < previous.end_s:
             fallback = continue_plan(previous, now_s, s.horizon, a_max)

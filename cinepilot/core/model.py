@@ -13,6 +13,7 @@ by adding Euler angles).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +50,27 @@ INPUT_NAMES = (
     "omega_x_rad_s", "omega_y_rad_s", "omega_z_rad_s",
     "focal_rate_mm_s", "focus_rate_m_s", "f_number_rate_1_s",
 )  # fmt: skip
+
+#: The horizontal acceleration's norm bound as linear constraints, exact in every QP: a
+#: regular polygon of this many faces inscribed in the circle of the bound, its faces
+#: normal to the angles j * 2 pi / HORIZONTAL_FACES. The two axis-aligned pairs are the
+#: input's own bounds, the others are rows (HORIZONTAL_ACCELERATION_DIRECTIONS). 16: never
+#: over the norm, within 1.9 % of it in every direction (an octagon gives up 7.6 %).
+HORIZONTAL_FACES = 16
+#: (north, east) unit normals of the faces that are not axis-aligned, one per pair.
+HORIZONTAL_ACCELERATION_DIRECTIONS: FloatArray = np.array(
+    [
+        (math.cos(t), math.sin(t))
+        for j in range(1, HORIZONTAL_FACES // 2)
+        if j != HORIZONTAL_FACES // 4
+        for t in [2.0 * math.pi * j / HORIZONTAL_FACES]
+    ]
+)
+
+
+def horizontal_face_m_s2(max_horizontal_m_s2: float) -> float:
+    """Distance of the polygon's faces from zero: each axis's bound and each row's."""
+    return max_horizontal_m_s2 * math.cos(math.pi / HORIZONTAL_FACES)
 
 
 def rotation_of(x: Any) -> Any:

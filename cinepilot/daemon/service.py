@@ -1022,7 +1022,7 @@ def _foxglove_channels() -> dict[str, Any]:
 
 def hold_plan_from(x: FloatArray, now_s: float, settings: Any) -> Plan:
     return hold_plan(
-        x, now_s, settings.dt_s, settings.horizon, settings.safety.max_acceleration_m_s2
+        x, now_s, settings.dt_s, settings.horizon, settings.safety.plan_acceleration_box_m_s2
     )
 
 
