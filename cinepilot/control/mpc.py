@@ -932,11 +932,6 @@ class CineMpc:
                     bound[k] = z - self._RECOVERY_MARGIN_M
         return lo, hi
 
-    def _plan_acceleration_box(self) -> FloatArray:
-        """What the plan's inputs can do along each axis (north, east, down): the
-        horizontal polygon's face, the vertical bound."""
-        return np.array(self.settings.safety.plan_acceleration_box_m_s2)
-
     def _recoverable_velocity(self, x0: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Per-stage, per-axis bounds on the velocity (N x 3): +-the speed limit, widened
         on an axis where x0 is faster along it than braking at that axis's acceleration
@@ -944,7 +939,7 @@ class CineMpc:
         two steps, and every solve from it was infeasible)."""
         s = self.settings
         vmax, dt = s.safety.max_speed_m_s, s.dt_s
-        box = self._plan_acceleration_box()
+        box = np.array(s.safety.plan_acceleration_box_m_s2)
         k = np.arange(1, self.horizon + 1)[:, None]
         v0 = np.asarray(x0[model.V], dtype=float)[None, :]
         reach = np.abs(v0) - box[None, :] * dt * (k - self._SPEED_RECOVERY_MARGIN_FRACTION)
@@ -961,7 +956,7 @@ class CineMpc:
         vmax, dt = s.safety.max_speed_m_s, s.dt_s
         speed = float(np.linalg.norm(x0[model.V]))
         direction = np.abs(x0[model.V]) / speed if speed > 0.0 else np.zeros(3)
-        box = self._plan_acceleration_box()
+        box = np.array(s.safety.plan_acceleration_box_m_s2)
         a = min(float(box[0]), float(box @ direction))
         k = np.arange(1, self.horizon + 1)
         reachable = speed - a * dt * (k - self._SPEED_RECOVERY_MARGIN_FRACTION)
@@ -972,7 +967,7 @@ class CineMpc:
         (k = 1..N), metres, less the recovery margin."""
         s = self.settings
         t = s.dt_s * np.arange(1, self.horizon + 1)
-        a = model.horizontal_face_m_s2(s.safety.max_acceleration_m_s2)
+        a = s.safety.plan_acceleration_box_m_s2[0]
         return np.asarray(0.5 * a * t * t - self._RECOVERY_MARGIN_M, dtype=float)
 
     def _recoverable_fence_sq(self, x0: FloatArray, home: FloatArray) -> FloatArray:
