@@ -3,14 +3,24 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
+from cinepilot.control.commands import (
+    MAX_AIM_OFFSET_M,
+    GimbalCommand,
+    LensSetpoint,
+    PlanFollower,
+    VehicleSetpoint,
+    aim_depths,
+    aimed_from,
+)
 from cinepilot.control.fallback import hold_plan
+from cinepilot.control.references import HorizonReference, PointReference, StepReference
 from cinepilot.control.safety import (
     clamp_gimbal_command,
     clamp_lens_setpoint,
@@ -18,7 +28,8 @@ from cinepilot.control.safety import (
 )
 from cinepilot.control.settings import LensLimits, SafetyLimits
 from cinepilot.core import model
-from cinepilot.core.geometry import camera_rotation
+from cinepilot.core.camera import CameraModel, project
+from cinepilot.core.geometry import camera_rotation, camera_rpy, look_at
 
 LIMITS = SafetyLimits()
 HOME = np.zeros(3)
@@ -173,3 +184,82 @@ def test_acceleration_feed_forward_has_no_pulse_at_a_re_plan():
     planned = [p.inputs[:, 0] for p in (first, second)]
     low = min(float(np.min(a)) for a in planned) - 1e-9
     assert min(sent) >= low and max(sent) <= 1e-9  # braking only: never a forward kick
+
+
+def aimed_plan():
+    """A hold 10 m from a target, looking at it, and a reference framing two of its points
+    at 10 m depth (one off the axis) and one point of weight 0 at 30 m."""
+    p0 = np.array([0.0, 0.0, -5.0])
+    target = np.array([10.0, 0.0, -3.0])
+    rot = look_at(p0, target)
+    x = model.DroneState(p0, np.zeros(3), rot, 50.0, 10.0, 4.0).to_vector()
+    plan = hold_plan(x, 0.0, 0.3, 5, 3.0)
+    # The off-axis point at the same depth along the axis (10.2 m).
+    depth = float(rot[:, 2] @ (target - p0))
+    off_axis = target + 1.0 * rot[:, 0]
+    points = (
+        PointReference("man", "nose", target, (480.0, 270.0), 1.0),
+        PointReference("man", "hand", off_axis, (600.0, 270.0), 1.0),
+        PointReference("woman", "nose", p0 + 30.0 * rot[:, 2], (100.0, 100.0), 0.0),
+    )
+    ref = HorizonReference(steps=tuple(StepReference(points=points) for _ in range(5)))
+    return plan, ref, depth, (target, off_axis)
+
+
+def test_aim_depth_is_the_framed_points_depth_along_the_axis():
+    plan, ref, depth, _ = aimed_plan()
+    assert np.allclose(aim_depths(plan.states, ref), depth, atol=1e-9)
+    # Nothing framed (weights 0) or only points behind the camera: no aim depth.
+    unframed = HorizonReference(steps=tuple(
+        StepReference(points=(PointReference("m", "n", np.array([10.0, 0, -3]), (0, 0), 0.0),
+                              PointReference("m", "b", np.array([-10.0, 0, -5]), (0, 0), 1.0)))
+        for _ in range(5)))  # fmt: skip
+    assert np.all(aim_depths(plan.states, unframed) == 0.0)
+    assert np.all(aim_depths(plan.states, HorizonReference(steps=())) == 0.0)
+
+
+def test_gimbal_is_aimed_from_the_measured_position():
+    # The vehicle is 0.3 m right of and 0.2 m above its setpoint (PX4 SITL lags its
+    # setpoints by 0.1-0.2 m while it moves): with the plan's own attitude the framed
+    # points move ~40 px at 50 mm; aimed from where the vehicle is they keep their place.
+    plan, ref, _depth, points = aimed_plan()
+    plan = replace(plan, aim_depth_m=aim_depths(plan.states, ref))
+    f = PlanFollower(blend_s=0.3)
+    f.update(plan, 0.0)
+    cam = CameraModel()
+    planned_p = plan.states[0][model.P]
+    planned_rot = plan.states[0][model.ROT].reshape(3, 3)
+    measured = planned_p + np.array([0.0, 0.3, -0.2])
+    vehicle, gimbal, _ = f.commands(0.1, measured)
+    plain_vehicle, plain, _ = f.commands(0.1)
+    # The vehicle's setpoint is the plan's; without a measurement the gimbal is too.
+    assert np.allclose(vehicle.position_ned_m, plain_vehicle.position_ned_m)
+    _, pitch0, yaw0 = camera_rpy(planned_rot)
+    assert (plain.pitch_rad, plain.yaw_rad) == pytest.approx((pitch0, yaw0), abs=1e-9)
+    aimed_rot = camera_rotation(0.0, gimbal.pitch_rad, gimbal.yaw_rad)
+    for point in points:
+        want = np.asarray(project(cam, planned_rot, planned_p, point, 50.0), float).ravel()
+        aimed = np.asarray(project(cam, aimed_rot, measured, point, 50.0), float).ravel()
+        unaimed = np.asarray(project(cam, planned_rot, measured, point, 50.0), float).ravel()
+        # On the axis exact; 1 m off it, 1.3 px is left (second order: the camera stays
+        # level, it does not roll with the offset).
+        assert np.linalg.norm(unaimed - want) > 30.0
+        assert np.linalg.norm(aimed - want) < 2.0
+        assert np.linalg.norm(aimed - want) < 0.05 * np.linalg.norm(unaimed - want)
+    # No correction where the plan frames nothing.
+    g = PlanFollower(blend_s=0.3)
+    g.update(replace(plan, aim_depth_m=np.zeros(6)), 0.0)
+    assert (g.commands(0.1, measured)[1].pitch_rad, g.commands(0.1, measured)[1].yaw_rad) == (
+        pytest.approx(pitch0), pytest.approx(yaw0))  # fmt: skip
+
+
+def test_aim_correction_is_bounded():
+    # A vehicle far from its setpoint is not a tracking error the gimbal should take up:
+    # the offset is clipped to MAX_AIM_OFFSET_M along its direction.
+    plan, _ref, depth, _ = aimed_plan()
+    p = plan.states[0][model.P]
+    rot = plan.states[0][model.ROT].reshape(3, 3)
+    far = aimed_from(p, rot, depth, p + np.array([0.0, 5.0, 0.0]))
+    clipped = aimed_from(p, rot, depth, p + np.array([0.0, MAX_AIM_OFFSET_M, 0.0]))
+    assert far == pytest.approx(clipped, abs=1e-12)
+    assert aimed_from(p, rot, depth, p) == pytest.approx(camera_rpy(rot)[1:], abs=1e-12)

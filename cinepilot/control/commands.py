@@ -6,6 +6,15 @@ blends from the old plan to the new one over ``blend_s`` (smoothstep), so positi
 velocity and the lens stay continuous across re-plans (the paper's spline module): the
 new plan starts from the measured state, the old one from an earlier prediction, and
 switching at once would put a step into the setpoint stream.
+
+The gimbal is aimed from where the vehicle is. A vehicle follows its setpoints with an
+error of its own (PX4 SITL: 0.1-0.2 m while it moves; wind on a real aircraft), and at a
+long focal length 0.1 m across the line of sight of a target 10 m away moves it ~40 px in
+the image. Given the measured position, the follower points the camera's axis at the
+point the plan's axis aims at, at the depth of the shot's framed points
+(:func:`aim_depths`): every framed point at that depth keeps its planned place in the
+image, to first order. The gimbal corrects within its own response, long before the next
+re-plan starts from the measured state.
 """
 
 from __future__ import annotations
@@ -16,8 +25,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from cinepilot.control.plan import Plan
+from cinepilot.control.references import HorizonReference
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray, camera_rpy, nearest_rotation, wrap_angle
+
+#: Framed points nearer than this along the axis give no aim point (the correction's
+#: angle grows as 1 / depth).
+MIN_AIM_DEPTH_M = 1.0
+#: The position error the gimbal compensates is clipped to this norm (m): a larger one is
+#: not a tracking error but a vehicle elsewhere, which the next re-plan starts from.
+MAX_AIM_OFFSET_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -54,6 +71,49 @@ class LensSetpoint:
     focal_rate_mm_s: float
     focus_rate_m_s: float
     f_number_rate_1_s: float
+
+
+def aim_depths(states: FloatArray, reference: HorizonReference) -> FloatArray:
+    """Per node x_0..x_N of a plan, the weighted mean depth along the camera's optical axis
+    of the reference's framed points (weight > 0, in front of the camera), m; 0 where no
+    point is framed. Node k uses step k's points (node 0 step 1's: the reference starts at
+    x_1)."""
+    out = np.zeros(states.shape[0])
+    steps = reference.steps
+    if not steps:
+        return out
+    for k in range(states.shape[0]):
+        points = [p for p in steps[min(max(k - 1, 0), len(steps) - 1)].points if p.weight > 0.0]
+        if not points:
+            continue
+        rot = states[k, model.ROT].reshape(3, 3)
+        axis = rot[:, 2]
+        depths = np.array([float(axis @ (p.position_ned_m - states[k, model.P])) for p in points])
+        weights = np.array([p.weight for p in points])
+        front = depths >= MIN_AIM_DEPTH_M
+        if np.any(front) and np.all(np.isfinite(depths)):
+            out[k] = float(np.average(depths[front], weights=weights[front]))
+    return out
+
+
+def aimed_from(
+    position_ned_m: FloatArray,
+    rotation: FloatArray,
+    depth_m: float,
+    measured_ned_m: FloatArray,
+) -> tuple[float, float]:
+    """Camera (pitch, yaw) [rad] that points the optical axis, from ``measured_ned_m``, at
+    the point ``depth_m`` along the axis of the camera ``rotation`` at ``position_ned_m``.
+
+    The offset between the two positions is clipped to :data:`MAX_AIM_OFFSET_M`; with no
+    offset the result is the camera's own pitch and yaw.
+    """
+    offset = np.asarray(measured_ned_m, dtype=float) - position_ned_m
+    norm = float(np.linalg.norm(offset))
+    if norm > MAX_AIM_OFFSET_M:
+        offset *= MAX_AIM_OFFSET_M / norm
+    d = depth_m * rotation[:, 2] - offset
+    return math.atan2(-d[2], math.hypot(d[0], d[1])), math.atan2(d[1], d[0])
 
 
 def _smoothstep(a: float) -> float:
@@ -95,18 +155,32 @@ class PlanFollower:
         self._plan = plan
         self._blend_start_s = now_s
 
+    def _blend(self, t_s: float) -> float:
+        return _smoothstep((t_s - self._blend_start_s) / self.blend_s) if self.blend_s > 0 else 1.0
+
     def sample(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         """Blended (state, input) at ``t_s``. Raises LookupError before any plan."""
         if self._plan is None:
             raise LookupError("no plan to follow")
         x_new, u_new = self._plan.sample(t_s)
-        a = _smoothstep((t_s - self._blend_start_s) / self.blend_s) if self.blend_s > 0 else 1.0
+        a = self._blend(t_s)
         if self._previous is None or a >= 1.0:
             return x_new, u_new
         x_old, u_old = self._previous.sample(t_s)
         x = (1.0 - a) * x_old + a * x_new
         x[model.ROT] = nearest_rotation(x[model.ROT].reshape(3, 3)).reshape(9)
         return x, (1.0 - a) * u_old + a * u_new
+
+    def aim_depth(self, t_s: float) -> float:
+        """The blended plans' aim depth at ``t_s`` (m; 0: nothing framed, no correction)."""
+        if self._plan is None:
+            return 0.0
+        new = _depth_at(self._plan, t_s)
+        a = self._blend(t_s)
+        if self._previous is None or a >= 1.0:
+            return new
+        old = _depth_at(self._previous, t_s)
+        return (1.0 - a) * old + a * new if old > 0.0 and new > 0.0 else 0.0
 
     def _window_acceleration(self, plan: Plan, t_s: float) -> FloatArray:
         """``plan``'s mean acceleration over ``accel_window_s`` around ``t_s`` (m/s^2)."""
@@ -115,8 +189,15 @@ class PlanFollower:
         after, _ = plan.sample(t_s + 0.5 * w)
         return np.asarray((after[model.V] - before[model.V]) / w, dtype=float)
 
-    def commands(self, t_s: float) -> tuple[VehicleSetpoint, GimbalCommand, LensSetpoint]:
-        """All three commands at ``t_s`` from two samples of the plan (the streamer's call)."""
+    def commands(
+        self, t_s: float, measured_ned_m: FloatArray | None = None
+    ) -> tuple[VehicleSetpoint, GimbalCommand, LensSetpoint]:
+        """All three commands at ``t_s`` from two samples of the plan (the streamer's call).
+
+        With the vehicle's ``measured_ned_m`` at ``t_s``, the gimbal is aimed from there
+        (:func:`aimed_from`) wherever the plan frames a point; the vehicle's setpoint and
+        the rates' feed-forward are the plan's.
+        """
         x, u = self.sample(t_s)
         x_next, _ = self.sample(t_s + self.derivative_step_s)
         h = self.derivative_step_s
@@ -126,13 +207,19 @@ class PlanFollower:
             # derivative of the blended velocity would add (v_new - v_old) / blend_s, a
             # pulse at every re-plan whenever the new plan starts off the old one.
             acceleration = self._window_acceleration(self._plan, t_s)
-            a = _smoothstep((t_s - self._blend_start_s) / self.blend_s) if self.blend_s > 0 else 1.0
+            a = self._blend(t_s)
             if self._previous is not None and a < 1.0:
                 old = self._window_acceleration(self._previous, t_s)
                 acceleration = (1.0 - a) * old + a * acceleration
         _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
         _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
         yaw_rate = float(wrap_angle(yaw_n - yaw)) / h
+        camera_pitch, camera_yaw = pitch, yaw
+        depth = self.aim_depth(t_s) if measured_ned_m is not None else 0.0
+        if measured_ned_m is not None and depth >= MIN_AIM_DEPTH_M:
+            camera_pitch, camera_yaw = aimed_from(
+                x[model.P], x[model.ROT].reshape(3, 3), depth, measured_ned_m
+            )
         vehicle = VehicleSetpoint(
             stamp_s=t_s,
             position_ned_m=x[model.P].copy(),
@@ -143,8 +230,8 @@ class PlanFollower:
         )
         gimbal = GimbalCommand(
             stamp_s=t_s,
-            pitch_rad=pitch,
-            yaw_rad=yaw,
+            pitch_rad=camera_pitch,
+            yaw_rad=camera_yaw,
             pitch_rate_rad_s=(pitch_n - pitch) / h,
             yaw_rate_rad_s=yaw_rate,
         )
@@ -167,6 +254,20 @@ class PlanFollower:
 
     def lens_setpoint(self, t_s: float) -> LensSetpoint:
         return self.commands(t_s)[2]
+
+
+def _depth_at(plan: Plan, t_s: float) -> float:
+    """``plan``'s aim depth at ``t_s``, linear between nodes (0 if it has none)."""
+    d = plan.aim_depth_m
+    if d is None:
+        return 0.0
+    k = min(max((t_s - plan.stamp_s) / plan.dt_s, 0.0), float(plan.horizon))
+    i = min(int(k), plan.horizon - 1)
+    w = k - i
+    lo, hi = float(d[i]), float(d[i + 1])
+    if lo <= 0.0 or hi <= 0.0:
+        return hi if w >= 0.5 else lo
+    return (1.0 - w) * lo + w * hi
 
 
 def as_array(values: list[float] | tuple[float, ...] | FloatArray) -> FloatArray:

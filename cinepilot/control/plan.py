@@ -52,6 +52,10 @@ class Plan:
     #: End of the last solved plan this one descends from (a "previous" plan replays it,
     #: then brakes); None for a hold. Past it, a fallback is a hold.
     source_end_s: float | None = None
+    #: Per node x_0..x_N, how far along the camera's optical axis the shot's framed points
+    #: lie (their weighted mean depth, m); 0 where nothing is framed. The follower aims
+    #: the gimbal at that point from where the vehicle is, not where it was planned to be.
+    aim_depth_m: FloatArray | None = None
 
     def __post_init__(self) -> None:
         if self.states.ndim != 2 or self.states.shape[1] != model.NX:
@@ -60,6 +64,10 @@ class Plan:
             raise ValueError(f"inputs must be (N, {model.NU}), got {self.inputs.shape}")
         if not (np.all(np.isfinite(self.states)) and np.all(np.isfinite(self.inputs))):
             raise ValueError("a plan must be finite")
+        if self.aim_depth_m is not None:
+            d = self.aim_depth_m
+            if d.shape != (self.states.shape[0],) or not np.all(np.isfinite(d)) or np.any(d < 0):
+                raise ValueError(f"aim_depth_m must be (N+1,) finite and >= 0, got {d!r}")
 
     @property
     def horizon(self) -> int:

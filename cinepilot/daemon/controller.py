@@ -18,7 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from cinepilot.control.commands import GimbalCommand, LensSetpoint, PlanFollower, VehicleSetpoint
+from cinepilot.control.commands import (
+    GimbalCommand,
+    LensSetpoint,
+    PlanFollower,
+    VehicleSetpoint,
+    aim_depths,
+)
 from cinepilot.control.plan import Plan, SolveFailure
 from cinepilot.control.references import HorizonReference
 from cinepilot.control.safety import (
@@ -157,10 +163,19 @@ class TickController:
         """The plan flown now: the solver's warm start."""
         return self.follower.plan
 
-    def adopt(self, result: Plan | SolveFailure, t_effective_s: float) -> Plan:
+    def adopt(
+        self,
+        result: Plan | SolveFailure,
+        t_effective_s: float,
+        reference: HorizonReference | None = None,
+    ) -> Plan:
         """Follow the solve's plan (its fallback when it failed) from ``t_effective_s`` on:
-        when the solve finished, not when its snapshot was taken."""
+        when the solve finished, not when its snapshot was taken. With the ``reference``
+        it was solved for, the plan carries its aim depths (the gimbal is then aimed from
+        the measured position, :meth:`commands`)."""
         plan = result.fallback if isinstance(result, SolveFailure) else result
+        if reference is not None:
+            plan = replace(plan, aim_depth_m=aim_depths(plan.states, reference))
         self.follower.update(plan, t_effective_s)
         return plan
 
@@ -189,12 +204,13 @@ class TickController:
         self.clamps.update(why)
         return out, why
 
-    def commands(self, now_s: float) -> ClampedCommands:
-        """The engaged stream tick: the followed plan's commands at ``now_s``, clamped.
+    def commands(self, now_s: float, measured_ned_m: FloatArray | None = None) -> ClampedCommands:
+        """The engaged stream tick: the followed plan's commands at ``now_s``, clamped; the
+        gimbal aimed from ``measured_ned_m``, the vehicle's position at ``now_s``, if known.
 
         Raises LookupError before any plan.
         """
-        vehicle, gimbal, lens = self.follower.commands(now_s)
+        vehicle, gimbal, lens = self.follower.commands(now_s, measured_ned_m)
         v, why_v = self.clamp_vehicle(vehicle)
         g, why_g = self.clamp_gimbal(gimbal)
         ls, why_l = self.clamp_lens(lens)

@@ -488,6 +488,19 @@ class Daemon:
             return None
         return x, self.now()
 
+    def _measured_position(self) -> FloatArray | None:
+        """The vehicle's position now (NED, m): the latest fresh local position carried
+        forward by its velocity over its age; None when it is stale or not finite."""
+        tel = self.link.telemetry if self.link else None
+        lp = tel.local_position if tel is not None else None
+        if tel is None or lp is None:
+            return None
+        age = tel.now_s - lp.received_s
+        if not 0.0 <= age <= self.options.state_max_age_s:
+            return None
+        p = np.array(lp.position_ned_m, dtype=float) + age * np.array(lp.velocity_ned_m_s, float)
+        return p if bool(np.all(np.isfinite(p))) else None
+
     def _lens_now(self) -> tuple[float, float, float]:
         fresh = self.lens_state is not None and (
             self.now() - self.lens_state.stamp_s <= self.options.lens_max_age_s
@@ -555,7 +568,7 @@ class Daemon:
             self.log(ch.COSTS, {"stamp_s": t, "dof": c.dof, "image": c.image, "pose": c.pose,
                                 "total": c.total})  # fmt: skip
         # The plan takes effect now, when its solve finished (stamped with the snapshot).
-        new_plan = self.controller.adopt(result, self.now())
+        new_plan = self.controller.adopt(result, self.now(), ref)
         self._log_plan(new_plan, result)
 
     def _log_plan(self, plan: Plan, result: Plan | SolveFailure) -> None:
@@ -625,7 +638,7 @@ class Daemon:
         now = self.now()
         state = self.decision.state
         if state is Engagement.ENGAGED:
-            commands = self.controller.commands(now)
+            commands = self.controller.commands(now, self._measured_position())
             await self._emit_vehicle(commands.vehicle)
             await self._emit_gimbal(commands.gimbal)
             await self._emit_lens(commands.lens)

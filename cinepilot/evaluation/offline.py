@@ -25,7 +25,7 @@ from cinepilot.config.model import CinepilotConfig
 from cinepilot.control.commands import GimbalCommand
 from cinepilot.control.mpc import CineMpc, PinnedLens
 from cinepilot.control.plan import Plan, SolveFailure
-from cinepilot.control.references import StepReference
+from cinepilot.control.references import HorizonReference, StepReference
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray, camera_rotation, look_at
 from cinepilot.daemon.controller import PlanMargins, TickController, state_vector
@@ -234,13 +234,14 @@ def fly(
     steps_per_track = round(1.0 / (rates.perception_hz * dt))
     n_steps = round((t_end_s - t_start_s) / dt)
     last_raw: dict[str, FloatArray] = {}
-    #: A solve that has not finished yet: (the step it takes effect at, its result).
-    pending: tuple[int, Plan | SolveFailure] | None = None
+    #: A solve that has not finished yet: (the step it takes effect at, its result, the
+    #: reference it was solved for).
+    pending: tuple[int, Plan | SolveFailure, HorizonReference] | None = None
 
     for i in range(n_steps + 1):
         t = t_start_s + i * dt
         if pending is not None and i >= pending[0]:
-            ctl.adopt(pending[1], t)
+            ctl.adopt(pending[1], t, pending[2])
             pending = None
         if i % steps_per_track == 0:
             for track in scene.observe(t):
@@ -262,9 +263,9 @@ def fly(
             took_s = time.perf_counter() - tic if latency_s is None else latency_s
             delay_steps = max(0, math.ceil(took_s / dt - 1e-9))
             if delay_steps == 0:
-                ctl.adopt(result, t)
+                ctl.adopt(result, t, ref)
             else:
-                pending = (i + delay_steps, result)
+                pending = (i + delay_steps, result, ref)
             failed = isinstance(result, SolveFailure)
             log.solve_failures += int(failed)
             plan = result.fallback if isinstance(result, SolveFailure) else result
@@ -296,7 +297,7 @@ def fly(
             )
         # The daemon's engaged stream tick: the followed plan's commands through the clamp.
         if i % steps_per_setpoint == 0 and ctl.follower.plan is not None:
-            commands = ctl.commands(t)
+            commands = ctl.commands(t, np.array(copter.position_ned_m))
             _count(log, commands.reasons)
             sp = commands.vehicle
             if sp is not None:
