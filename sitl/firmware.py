@@ -28,6 +28,13 @@ from pathlib import Path
 KINDS = ("ardupilot", "px4")
 ENV = {"ardupilot": "CINEPILOT_ARDUPILOT_SITL", "px4": "CINEPILOT_PX4_SITL"}
 _LOOPBACK = "127.0.0.1"
+#: The linear drag per unit mass of PX4 SITL's airframe, 1/s: SIH's SIH_KDV 1 N/(m/s) on
+#: SIH_MASS 1 kg, PX4 v1.16.2's defaults, which start.sh leaves as they are. Sent a setpoint
+#: ramp to 1.3 m/s (and 4 m/s) with position, velocity and acceleration, PX4 SITL flew
+#: 0.6 m (1.6 m) behind it and overshot the stop by 0.5 m (1.1 m): the drag is taken up by
+#: the velocity integrator only. `cinepilot sim --autopilot px4-sitl` sets it as
+#: vehicle.drag_1_s.
+PX4_SIH_DRAG_1_S = 1.0
 
 
 class FirmwareError(RuntimeError):

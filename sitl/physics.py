@@ -56,6 +56,25 @@ class CopterLimits:
     brake_accel_fraction: float = 0.6  # braking margin for the lag and the jerk limit
     kp_yaw_1_s: float = 2.0
     max_yaw_rate_rad_s: float = math.radians(90.0)
+    #: Linear horizontal air drag per unit mass (1/s): the net acceleration is the
+    #: commanded one minus drag x velocity, a force the position controller does not know
+    #: about and takes up with its velocity integrator, so a moving copter lags its
+    #: setpoints and overshoots where they stop.
+    drag_1_s: float = 0.0
+
+
+#: PX4's SITL vehicle: SIH's linear drag (SIH_KDV 1 N/(m/s) on SIH_MASS 1 kg) under PX4's
+#: default multicopter position control (MPC_XY_P 0.95, MPC_XY_VEL_P_ACC 1.8,
+#: MPC_XY_VEL_I_ACC 0.4, tilt up to MPC_TILTMAX_AIR 45 deg). PX4 v1.16.2 SITL sent a
+#: setpoint ramp (position, velocity and acceleration) to 1.3 m/s and to 4 m/s lags it by
+#: 0.6 / 1.6 m in the cruise and overshoots the stop by 0.5 / 1.1 m; this model by
+#: 0.4-0.5 / 1.3-1.4 m and 0.35 / 0.95 m (0.18 / 0.15 m RMS apart over the runs; without
+#: the drag 0.49 / 1.12 m apart: it tracked within 0.1 m). Its vertical loop is stiffer
+#: (MPC_Z_VEL_P_ACC 4): the drag here is horizontal only.
+PX4_SIH_COPTER = CopterLimits(
+    max_accel_xy_m_s2=9.8, kp_pos_1_s=0.95, kp_vel_1_s=1.8, ki_vel_1_s2=0.4,
+    max_vel_integral_m_s2=3.0, drag_1_s=1.0,
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -184,7 +203,11 @@ def step_copter(
         yaw_rate_cmd = 0.0
     yaw_rate = _clip(yaw_rate_cmd, -limits.max_yaw_rate_rad_s, limits.max_yaw_rate_rad_s)
     integral3: Vec3 = (integral[0], integral[1], integral[2])
-    nxt = _integrate(state, (acc[0], acc[1], acc[2]), integral3, yaw_rate, dt_s)
+    net: Vec3 = (acc[0] - limits.drag_1_s * vel[0], acc[1] - limits.drag_1_s * vel[1], acc[2])
+    nxt = _integrate(state, net, integral3, yaw_rate, dt_s)
+    if limits.drag_1_s > 0.0:
+        # The acceleration state is the controller's (the thrust's tilt), not the net one.
+        nxt = replace(nxt, accel_ned_m_s2=(acc[0], acc[1], nxt.accel_ned_m_s2[2]))
     # The lag lets the speed overshoot its command; the limits are hard, so cap the
     # velocity itself (the acceleration state stays smooth for the jerk limit).
     vn, ve = _clip_norm2(nxt.velocity_ned_m_s[0], nxt.velocity_ned_m_s[1], limits.max_speed_xy_m_s)

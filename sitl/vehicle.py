@@ -162,13 +162,25 @@ class VehicleConfig:
     #: (ArduPilot DISARM_DELAY, PX4 COM_DISARM_PRFLT: 10 s).
     disarm_delay_s: float = 10.0
     land_speed_m_s: float = 0.7
-    copter: CopterLimits = field(default_factory=CopterLimits)
+    #: The copter's response; None: the flavour's (PX4: :data:`physics.PX4_SIH_COPTER`,
+    #: the firmware's SITL vehicle; ArduPilot: the drag-free default, which its SITL
+    #: tracks as closely).
+    copter: CopterLimits | None = None
     gimbal: GimbalLimits = field(default_factory=GimbalLimits)
     lens: LensLimits = field(default_factory=LensLimits)
     #: MAVLink 2 signing: with a 32-byte key the mock signs what it sends and drops
     #: incoming messages that are not signed with it (unless unsigned ones are allowed).
     signing_key: bytes | None = None
     signing_allow_unsigned: bool = False
+
+    @property
+    def copter_limits(self) -> CopterLimits:
+        return self.copter if self.copter is not None else copter_limits_for(self.flavour)
+
+
+def copter_limits_for(flavour: Flavour) -> CopterLimits:
+    """The mock copter's response for a flavour: as that autopilot's SITL vehicle flies."""
+    return physics.PX4_SIH_COPTER if flavour is Flavour.PX4 else CopterLimits()
 
 
 #: For unit tests of other behaviour: a mock that is ready to arm from its first moment.
@@ -639,7 +651,7 @@ class MockVehicle:
                 # GUID_TIMEOUT: velocity/accel targets expire; like ArduPilot, brake and
                 # hold the stopping point rather than snapping back to where it was.
                 self._guided_target = physics.hold_target(
-                    physics.stopping_point(self._copter, cfg.copter), self._copter.yaw_rad
+                    physics.stopping_point(self._copter, cfg.copter_limits), self._copter.yaw_rad
                 )
 
         if self._armed and self._landed and self._takeoff_down_m is None:
@@ -653,7 +665,7 @@ class MockVehicle:
         else:
             self._armed_on_ground_s = None
         self._copter = physics.step_copter(
-            self._copter, self._control_target(), cfg.copter, self._dt_s, self._armed
+            self._copter, self._control_target(), cfg.copter_limits, self._dt_s, self._armed
         )
         pos = self._copter.position_ned_m
         if self._takeoff_down_m is not None and abs(pos[2] - self._takeoff_down_m) < 0.2:

@@ -18,6 +18,7 @@ from cinepilot.control.commands import (
     VehicleSetpoint,
     aim_depths,
     aimed_from,
+    with_drag_feed_forward,
 )
 from cinepilot.control.fallback import hold_plan
 from cinepilot.control.references import HorizonReference, PointReference, StepReference
@@ -263,3 +264,21 @@ def test_aim_correction_is_bounded():
     clipped = aimed_from(p, rot, depth, p + np.array([0.0, MAX_AIM_OFFSET_M, 0.0]))
     assert far == pytest.approx(clipped, abs=1e-12)
     assert aimed_from(p, rot, depth, p) == pytest.approx(camera_rpy(rot)[1:], abs=1e-12)
+
+
+def test_drag_feed_forward_adds_the_thrust_that_holds_the_planned_velocity():
+    sp = setpoint(v=(3.0, -1.0, 0.5), a=(0.2, 0.1, -0.3))
+    out = with_drag_feed_forward(sp, 1.0)
+    assert np.allclose(out.acceleration_ned_m_s2, [3.2, -0.9, -0.3])  # horizontal only
+    assert np.allclose(out.velocity_ned_m_s, sp.velocity_ned_m_s)
+    assert np.allclose(out.position_ned_m, sp.position_ned_m)
+    assert with_drag_feed_forward(sp, 0.0) is sp
+    # On a clamped setpoint: within the acceleration limit plus drag x the speed limit.
+    clamped, _ = clamp_vehicle_setpoint(
+        setpoint(v=(9.0, 9.0, 0.0), a=(9.0, 9.0, 0.0)), LIMITS, np.zeros(3), []
+    )
+    assert clamped is not None
+    fed = with_drag_feed_forward(clamped, 1.0)
+    bound = LIMITS.max_acceleration_m_s2 + 1.0 * LIMITS.max_speed_m_s
+    assert np.linalg.norm(fed.acceleration_ned_m_s2[:2]) <= bound + 1e-9
+    assert np.all(np.isfinite(fed.acceleration_ned_m_s2))

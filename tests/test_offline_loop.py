@@ -28,18 +28,30 @@ from sitl import physics
 
 #: seq. 5 (the cowboy shot) image error bound, px, over its second half. Measured on
 #: sim.toml, seed 0, the whole script in one flight, fixed latencies of 0 / 20 / 50 ms:
-#: ArduPilot's servo mount 18.2 / 18.7 / 19.9 px, PX4's gimbal 21.8 / 21.7 / 21.9 px
-#: (when this loop slewed the gimbal for both flavours, the flight had two outcomes that a
-#: 10 ms change of latency switched between, the camera 8 m or 25 m off its distance:
-#: 24-42 px). 50 px is above all of them, so a change elsewhere that flips the outcome
-#: does not fail this; a gimbal law that loses the woman is far above (rates alone, with
-#: no angle feedback: 771 px here; the issue saw 87-277 px in `cinepilot sim`).
+#: ArduPilot's servo mount and copter 18.0 / 18.6 / 19.7 px; PX4's gimbal and its dragging
+#: copter (sitl.physics.PX4_SIH_COPTER) with the drag feed-forward `cinepilot sim` sets,
+#: 25.0 / 25.4 / 26.2 px (without the feed-forward 103-140 px: the camera reaches the
+#: cowboy framing 3 s late). (When this loop slewed the gimbal for both flavours, the
+#: flight had two outcomes that a 10 ms change of latency switched between, the camera 8 m
+#: or 25 m off its distance: 24-42 px.) 50 px is above all of them, so a change elsewhere
+#: that flips the outcome does not fail this; a gimbal law that loses the woman is far
+#: above (rates alone, with no angle feedback: 771 px here; the issue saw 87-277 px in
+#: `cinepilot sim`), and so is a PX4 copter flown without the drag feed-forward.
 SEQ5_IMAGE_BOUND_PX = 50.0
+
+
+def flavour_config(flavour):
+    """sim.toml flown on a flavour's mock as `cinepilot sim --autopilot FLAVOUR` flies it:
+    PX4's copter drags, and the config says so (vehicle.drag_1_s)."""
+    config = load_config(shipped_config_path("sim"))
+    drag = physics.PX4_SIH_COPTER.drag_1_s if flavour == "px4" else 0.0
+    return config.model_copy(update={"vehicle": config.vehicle.model_copy(
+        update={"autopilot": flavour, "drag_1_s": drag})})  # fmt: skip
 
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_seq5_cowboy_shot_with_each_flavours_gimbal_law(flavour):
-    config = load_config(shipped_config_path("sim"))
+    config = flavour_config(flavour)
     # A fixed latency (the solver's typical time here) and a budget no solve reaches make
     # the flight repeatable: the bound is not a timing assertion.
     log = fly(config, "cinempc", *script_window(config), start="takeoff", latency_s=0.02,

@@ -166,6 +166,48 @@ def test_copter_step_response_lags_and_respects_limits() -> None:
     assert dist(state.position_ned_m, (20.0, 0.0, -10.0)) < 0.05
 
 
+def _ramp_lag_m(limits: physics.CopterLimits, drag_feed_forward_1_s: float) -> tuple[float, float]:
+    """Lag behind a 1.3 m/s ramp (1 m/s^2 up to speed, 5 s cruise), with position,
+    velocity and acceleration set: (mean over the cruise's last 3 s, overshoot after the
+    stop), m, the firmware experiment of PX4_SIH_COPTER's comment."""
+    state = physics.CopterState(position_ned_m=(0.0, 0.0, -5.0))
+    dt, lags, after = 0.01, [], []
+    for k in range(1400):
+        t = k * dt
+        if t < 1.3:
+            s, v, a = 0.5 * t * t, t, 1.0
+        elif t < 6.3:
+            s, v, a = 0.845 + 1.3 * (t - 1.3), 1.3, 0.0
+        elif t < 7.6:
+            u = t - 6.3
+            s, v, a = 7.345 + 1.3 * u - 0.5 * u * u, 1.3 - u, -1.0
+        else:
+            s, v, a = 8.19, 0.0, 0.0
+        target = physics.CopterTarget(
+            position_ned_m=(s, 0.0, -5.0), velocity_ned_m_s=(v, 0.0, 0.0),
+            accel_ned_m_s2=(a + drag_feed_forward_1_s * v, 0.0, 0.0),
+        )  # fmt: skip
+        state = physics.step_copter(state, target, limits, dt, motors_on=True)
+        if 3.3 <= t < 6.3:
+            lags.append(s - state.position_ned_m[0])
+        if t >= 7.6:
+            after.append(state.position_ned_m[0] - s)
+    return sum(lags) / len(lags), max(after)
+
+
+def test_px4_copter_lags_as_the_firmware_and_the_drag_feed_forward_closes_it() -> None:
+    # PX4 v1.16.2 SITL: 0.6 m behind the cruise, 0.5 m past the stop; the drag-free mock
+    # (ArduPilot's, and ArduPilot SITL) within 0.1 m.
+    lag, overshoot = _ramp_lag_m(physics.PX4_SIH_COPTER, 0.0)
+    assert 0.35 < lag < 0.8 and 0.2 < overshoot < 0.8, (lag, overshoot)
+    lag0, overshoot0 = _ramp_lag_m(physics.CopterLimits(), 0.0)
+    assert abs(lag0) < 0.1 and overshoot0 < 0.1, (lag0, overshoot0)
+    # With drag x velocity in the feed-forward (vehicle.drag_1_s) it flies the ramp (the
+    # 0.13 m past the stop here: the thrust's own lag behind a feed-forward that steps).
+    fed, fed_overshoot = _ramp_lag_m(physics.PX4_SIH_COPTER, physics.PX4_SIH_COPTER.drag_1_s)
+    assert abs(fed) < 0.1 and fed_overshoot < 0.5 * overshoot, (fed, fed_overshoot, overshoot)
+
+
 def test_copter_falls_without_motors_and_rests_on_ground() -> None:
     state = physics.CopterState(position_ned_m=(0.0, 0.0, -2.0))
     for _ in range(200):
@@ -750,9 +792,12 @@ def test_px4_moving_setpoint_with_velocity_feed_forward_and_yaw() -> None:
 
         g.wait("LOCAL_POSITION_NED", track, timeout_s=15, each=along)
         late = errors[len(errors) // 2 :]
-        # Feed-forward keeps the lag small once moving, but it is there at the start.
+        # PX4's airframe drags (SIH) and its position control takes the drag up with the
+        # velocity integrator only: PX4 v1.16.2 SITL flew 0.6 m behind a 1.3 m/s ramp with
+        # position, velocity and acceleration set (sitl.physics.PX4_SIH_COPTER); the mock
+        # lags this 1.5 m/s line as steadily, by about as much.
         assert max(errors) > 0.05
-        assert max(abs(e) for e in late) < 0.3
+        assert min(late) > 0.3 and max(late) < 1.0, (min(late), max(late))
         att = g.wait("ATTITUDE")
         assert att.yaw == pytest.approx(yaw_goal, abs=0.05)
 

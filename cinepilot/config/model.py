@@ -132,6 +132,13 @@ class VehicleConfig(Section):
     """How long autostart waits, seconds, for the vehicle to be ready to arm (EKF position,
     pre-arm checks) before it gives up and says what was missing (used only when
     allow_arming)."""
+    drag_1_s: NonNegativeReal = Field(default=0.0, le=5.0)
+    """The airframe's linear horizontal drag per unit mass, 1/s (drag force over mass and
+    airspeed). The acceleration feed-forward of every setpoint adds drag x the planned
+    horizontal velocity, so the vehicle flies the planned velocity instead of lagging it
+    until the autopilot's velocity integrator has taken the drag up. 0 (default): none;
+    PX4 SITL's SIH airframe: 1 (SIH_KDV / SIH_MASS, what `cinepilot sim --autopilot
+    px4-sitl` sets)."""
     gimbal_report_frame: Literal["auto", "protocol", "body"] = "auto"
     """How GIMBAL_DEVICE_ATTITUDE_STATUS is read: 'auto' (from the mount's parameters where
     the autopilot drives the mount itself: ArduPilot's servo mount reports body-frame servo

@@ -20,7 +20,7 @@ re-plan starts from the measured state.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -114,6 +114,23 @@ def aimed_from(
         offset *= MAX_AIM_OFFSET_M / norm
     d = depth_m * rotation[:, 2] - offset
     return math.atan2(-d[2], math.hypot(d[0], d[1])), math.atan2(d[1], d[0])
+
+
+def with_drag_feed_forward(sp: VehicleSetpoint, drag_1_s: float) -> VehicleSetpoint:
+    """``sp`` with ``drag_1_s`` x its horizontal velocity added to its acceleration
+    feed-forward: the thrust that holds the planned velocity against a linear drag.
+
+    An autopilot takes the acceleration setpoint as the thrust's acceleration (PX4's
+    position control adds its own feedback to it): without the term the vehicle falls
+    behind the plan until its velocity integrator has built the drag up (PX4 SITL, drag
+    1 /s: 0.6 m behind a 1.3 m/s ramp, 1.6 m behind 4 m/s). On a clamped setpoint the
+    result is bounded by the acceleration limit plus drag x the speed limit.
+    """
+    if drag_1_s <= 0.0:
+        return sp
+    a = np.array(sp.acceleration_ned_m_s2, dtype=float)
+    a[:2] += drag_1_s * np.asarray(sp.velocity_ned_m_s, dtype=float)[:2]
+    return replace(sp, acceleration_ned_m_s2=a)
 
 
 def _smoothstep(a: float) -> float:

@@ -24,6 +24,7 @@ from cinepilot.control.commands import (
     PlanFollower,
     VehicleSetpoint,
     aim_depths,
+    with_drag_feed_forward,
 )
 from cinepilot.control.plan import Plan, SolveFailure
 from cinepilot.control.references import HorizonReference
@@ -111,7 +112,9 @@ class TickController:
 
     ``limits`` are the configured settings (the clamp's); the MPC plans with
     :func:`planning_settings` of them (``self.planning``), which the caller's solver must
-    be built with.
+    be built with. ``drag_1_s``: the airframe's linear drag per unit mass
+    (``vehicle.drag_1_s``), added to every engaged setpoint's acceleration feed-forward
+    after the clamp (:func:`with_drag_feed_forward`).
     """
 
     def __init__(
@@ -122,7 +125,11 @@ class TickController:
         tracker: TargetTracker,
         margins: PlanMargins | None = None,
         home_ned_m: FloatArray | None = None,
+        drag_1_s: float = 0.0,
     ) -> None:
+        if not (math.isfinite(drag_1_s) and drag_1_s >= 0.0):
+            raise ValueError(f"drag_1_s must be finite and >= 0, got {drag_1_s!r}")
+        self.drag_1_s = drag_1_s
         self.limits = limits
         self.planning, self.fence_margin_m = planning_settings(limits, margins or PlanMargins())
         self.camera = camera
@@ -212,6 +219,10 @@ class TickController:
         """
         vehicle, gimbal, lens = self.follower.commands(now_s, measured_ned_m)
         v, why_v = self.clamp_vehicle(vehicle)
+        if v is not None:
+            # The plan's (net) acceleration is within the limits; the thrust that holds
+            # its velocity against the drag comes on top of it.
+            v = with_drag_feed_forward(v, self.drag_1_s)
         g, why_g = self.clamp_gimbal(gimbal)
         ls, why_l = self.clamp_lens(lens)
         return ClampedCommands(v, g, ls, why_v + why_g + why_l)

@@ -132,8 +132,9 @@ class Daemon:
         margins = PlanMargins(options.distance_margin_m, options.vehicle_lag_s,
                               options.altitude_margin_m)  # fmt: skip
         self.controller = TickController(
-            self.settings, self.camera, config.shot_script(), self.tracker, margins
-        )
+            self.settings, self.camera, config.shot_script(), self.tracker, margins,
+            drag_1_s=config.vehicle.drag_1_s,
+        )  # fmt: skip
         self.mpc_settings = self.controller.planning
         self.follower = self.controller.follower
         self.stop_event = asyncio.Event()

@@ -51,13 +51,16 @@ def motion_metrics(
     altitude_band_m: tuple[float, float],
     geofence_radius_m: float,
     home_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
+    drag_1_s: float = 0.0,
 ) -> dict[str, Any]:
     """Roll/pitch RMS, altitude and geofence extremes, acceleration, jerk and camera rate.
 
     ``accel_at_limit_fraction``: share of the acceleration setpoints sent in the window
     with a component within 2 % of its bound in ``acceleration_box_m_s2`` (north, east,
     down: the plan's per-axis limits, the vertical one tighter where configured) or a
-    horizontal norm within 2 % of the horizontal bound (a bang-bang plan sits there).
+    horizontal norm within 2 % of the horizontal bound (a bang-bang plan sits there). With
+    a ``drag_1_s`` (``vehicle.drag_1_s``) the drag feed-forward, drag x the setpoint's
+    horizontal velocity, is taken off first: the limits bound the plan's acceleration.
     Acceleration and jerk are finite differences of the
     measured velocity, so they are what the airframe did.
     """
@@ -103,13 +106,13 @@ def motion_metrics(
                 "camera_rate_rms_rad_s": _round(_rms(np.array(rates))),
             }
         )
-    sent = [
-        sp["acceleration_ned_m_s2"]
-        for t_s, sp in setpoints
-        if start_s is not None and start_s <= t_s <= stop_s
-    ]
-    if sent:
-        a = np.abs(np.asarray(sent, dtype=float))
+    window = [sp for t_s, sp in setpoints if start_s is not None and start_s <= t_s <= stop_s]
+    if window:
+        a = np.asarray([sp["acceleration_ned_m_s2"] for sp in window], dtype=float)
+        if drag_1_s > 0.0:
+            v_sp = np.asarray([sp["velocity_ned_m_s"] for sp in window], dtype=float)
+            a[:, :2] -= drag_1_s * v_sp[:, :2]
+        a = np.abs(a)
         box = 0.98 * np.asarray(acceleration_box_m_s2, dtype=float)
         horizontal = np.linalg.norm(a[:, :2], axis=1)
         at_limit = (horizontal >= box[0]) | np.any(a >= box, axis=1)

@@ -36,6 +36,8 @@ from cinepilot.shots.references import horizon_reference
 from sitl import physics
 from sitl.lens import LensSim
 from sitl.scene import PersonTruth, Scene
+from sitl.vehicle import Flavour as VehicleFlavour
+from sitl.vehicle import copter_limits_for
 
 Controller = Literal["cinempc", "baseline"]
 #: Where a flight starts: hovering 6 m in front of the first target (one sequence alone),
@@ -188,15 +190,16 @@ def fly(
     builds it) in simulated time. ``latency_s``: when a plan takes effect after its
     snapshot; None: the solve's measured time (the wall time of the call), rounded up to
     the physics step. ``time_budget_s``: the solver's budget (None: the config's, as in
-    the daemon). ``gimbal_law``: the flavour whose link steers the gimbal (None: the
-    config's autopilot).
+    the daemon). ``gimbal_law``: the flavour flown, whose link steers the gimbal and
+    whose SITL vehicle the mock copter responds as (None: the config's autopilot).
     """
     rates = rates or LoopRates()
     limits = config.mpc_settings()
     camera = config.camera_model()
     tracker = TargetTracker(config.to_tracker_settings())
     # The daemon's default margins (DaemonOptions takes its defaults from PlanMargins).
-    ctl = TickController(limits, camera, config.shot_script(), tracker, PlanMargins())
+    ctl = TickController(limits, camera, config.shot_script(), tracker, PlanMargins(),
+                         drag_1_s=config.vehicle.drag_1_s)  # fmt: skip
     planning = ctl.planning
     if time_budget_s is not None:
         planning = replace(planning, time_budget_s=time_budget_s)
@@ -215,9 +218,9 @@ def fly(
         pitch0, yaw0 = 0.0, 0.0
     copter = physics.CopterState(position_ned_m=tuple(cam_pos), yaw_rad=yaw0)
     gimbal = physics.GimbalState(pitch_rad=pitch0, yaw_rad=0.0)
-    # The mock vehicle's own models (sitl.vehicle.VehicleConfig's defaults).
+    # The mock vehicle's own models (sitl.vehicle.VehicleConfig's defaults for the flavour).
     gimbal_limits = physics.GimbalLimits()
-    copter_limits = physics.CopterLimits()
+    copter_limits = copter_limits_for(VehicleFlavour(law))
     lens0 = BASELINE_LENS
     lens = LensSim(
         limits.lens,

@@ -70,8 +70,10 @@ def _free_udp_port() -> int:
 
 
 def _sim_config_text(text: str, connection: str, zenoh_port: int, backend: str | None,
-                     autopilot: str | None, system_id: int | None = None) -> str:  # fmt: skip
-    """The sim config with this run's loopback links (and backend/autopilot if given)."""
+                     autopilot: str | None, system_id: int | None = None,
+                     drag_1_s: float | None = None) -> str:  # fmt: skip
+    """The sim config with this run's loopback links (and backend, autopilot and the
+    airframe's drag if given)."""
     text = re.sub(r'(?m)^connection\s*=\s*"[^"]*"', f'connection = "{connection}"', text,
                   count=1)  # fmt: skip
     if system_id is not None:
@@ -84,6 +86,12 @@ def _sim_config_text(text: str, connection: str, zenoh_port: int, backend: str |
                       count=1)  # fmt: skip
     if autopilot:
         text = re.sub(r'(?m)^autopilot\s*=\s*"[^"]*"', f'autopilot = "{autopilot}"', text, count=1)
+    if drag_1_s is not None:
+        line = f"drag_1_s = {drag_1_s!r}  # the SITL airframe's (cinepilot sim)"
+        if re.search(r"(?m)^drag_1_s\s*=", text):
+            text = re.sub(r"(?m)^drag_1_s\s*=.*$", line, text, count=1)
+        else:  # beside the autopilot, in [vehicle]
+            text = re.sub(r'(?m)^(autopilot\s*=\s*"[^"]*".*)$', rf"\1\n{line}", text, count=1)
     return text
 
 
@@ -100,9 +108,10 @@ def _parse_faults(specs: list[str]) -> list[tuple[str, float]]:
 
 def run(args: argparse.Namespace) -> int:
     from cinepilot.adapters.zenoh_session import free_tcp_port
-    from cinepilot.config.loader import load_config
+    from cinepilot.config.loader import load_config, tomllib
     from cinepilot.config.shipped import shipped_config_path
     from sitl import firmware as fw
+    from sitl import physics
 
     faults = _parse_faults(args.inject)
     real = args.autopilot in ("ardupilot-sitl", "px4-sitl")
@@ -138,8 +147,16 @@ def run(args: argparse.Namespace) -> int:
         # pick and the daemon's listening, the less another process can take the port.
         zenoh_port = free_tcp_port()
         cfg_path = out / "sim-config.toml"
-        cfg_path.write_text(_sim_config_text(src.read_text(), connection, zenoh_port,
-                                             args.backend, flavour, system_id))  # fmt: skip
+        # PX4 SITL's airframe drags (SIH), and so does the mock's PX4 copter, its model;
+        # ArduPilot SITL's and the mock's ArduPilot copter track their setpoints within
+        # 0.05 m without help.
+        text = src.read_text()
+        flown = flavour or str(tomllib.loads(text).get("vehicle", {}).get("autopilot", ""))
+        drag = None
+        if flown == "px4":
+            drag = fw.PX4_SIH_DRAG_1_S if real else physics.PX4_SIH_COPTER.drag_1_s
+        cfg_path.write_text(_sim_config_text(text, connection, zenoh_port, args.backend,
+                                             flavour, system_id, drag))  # fmt: skip
         config = load_config(cfg_path)
         epoch = time.time()
         py = sys.executable
@@ -316,7 +333,7 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
     motion = motion_metrics(
         contents.channel(ch.VEHICLE_STATE), contents.channel(ch.COMMANDS_SETPOINT), start,
         stop, safety.acceleration_box_m_s2, (safety.altitude_m.low, safety.altitude_m.high),
-        safety.geofence_radius_m,
+        safety.geofence_radius_m, drag_1_s=config.vehicle.drag_1_s,
     )  # fmt: skip
     events = contents.channel(ch.EVENTS)
     engaged_at = [
