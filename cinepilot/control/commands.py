@@ -232,11 +232,12 @@ class PlanFollower:
         _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
         yaw_rate = float(wrap_angle(yaw_n - yaw)) / h
         camera_pitch, camera_yaw = pitch, yaw
-        depth = self.aim_depth(t_s) if measured_ned_m is not None else 0.0
-        if measured_ned_m is not None and depth >= MIN_AIM_DEPTH_M:
-            camera_pitch, camera_yaw = aimed_from(
-                x[model.P], x[model.ROT].reshape(3, 3), depth, measured_ned_m
-            )
+        if measured_ned_m is not None:
+            depth = self.aim_depth(t_s)
+            if depth >= MIN_AIM_DEPTH_M:
+                camera_pitch, camera_yaw = aimed_from(
+                    x[model.P], x[model.ROT].reshape(3, 3), depth, measured_ned_m
+                )
         vehicle = VehicleSetpoint(
             stamp_s=t_s,
             position_ned_m=x[model.P].copy(),

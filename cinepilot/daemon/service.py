@@ -35,6 +35,7 @@ from cinepilot.adapters.vehicle import (
     ArmingReadiness,
     FlightMode,
     LinkSettings,
+    LocalPositionNed,
     VehicleLink,
     VehicleLinkError,
     VehicleTelemetry,
@@ -469,15 +470,24 @@ class Daemon:
         tel = self.link.telemetry if self.link else None
         return bool(tel and tel.airborne)
 
+    def _fresh_local_position(self) -> tuple[LocalPositionNed, float] | None:
+        """The latest local position and its age (s), or None when there is none or it is
+        older than ``state_max_age_s``."""
+        tel = self.link.telemetry if self.link else None
+        lp = tel.local_position if tel is not None else None
+        if tel is None or lp is None:
+            return None
+        age = tel.now_s - lp.received_s
+        return (lp, age) if 0.0 <= age <= self.options.state_max_age_s else None
+
     def _state(self) -> tuple[FloatArray, float] | None:
         """The MPC state from the latest telemetry, or None when it is not fresh."""
-        if self.link is None:
+        fresh = self._fresh_local_position()
+        if self.link is None or fresh is None:
             return None
-        tel = self.link.telemetry
-        lp, att, gim = tel.local_position, tel.attitude, tel.gimbal
-        if lp is None or att is None:
-            return None
-        if tel.now_s - lp.received_s > self.options.state_max_age_s:
+        lp = fresh[0]
+        att, gim = self.link.telemetry.attitude, self.link.telemetry.gimbal
+        if att is None:
             return None
         if gim is not None and gim.yaw_earth_rad is not None:
             pitch, yaw = gim.pitch_rad, gim.yaw_earth_rad
@@ -492,13 +502,10 @@ class Daemon:
     def _measured_position(self) -> FloatArray | None:
         """The vehicle's position now (NED, m): the latest fresh local position carried
         forward by its velocity over its age; None when it is stale or not finite."""
-        tel = self.link.telemetry if self.link else None
-        lp = tel.local_position if tel is not None else None
-        if tel is None or lp is None:
+        fresh = self._fresh_local_position()
+        if fresh is None:
             return None
-        age = tel.now_s - lp.received_s
-        if not 0.0 <= age <= self.options.state_max_age_s:
-            return None
+        lp, age = fresh
         p = np.array(lp.position_ned_m, dtype=float) + age * np.array(lp.velocity_ned_m_s, float)
         return p if bool(np.all(np.isfinite(p))) else None
 
