@@ -13,9 +13,11 @@ from cinepilot.tools.bench import add_arguments
 from cinepilot.tools.bench_daemon import (
     ProcSample,
     child_pids,
+    compare_solves,
     cpu_percents,
     parse_proc_stat,
     parse_proc_status,
+    reference_solves,
     setpoint_stream,
     snapshot_to_setpoint_ms,
 )
@@ -147,3 +149,29 @@ def test_track_to_setpoint_by_hand():
     assert total == pytest.approx([100.0, 240.0])
     assert beyond == pytest.approx([50.0, 50.0])
     assert track_to_setpoint_ms([2.0], plans, setpoints, [(0.0, 1.0)]) == ([], [])
+
+
+def test_daemon_solves_are_read_against_the_bench_of_the_same_run():
+    before = {"solver": "fatrop", "variant": "rti", "horizon": 5, "p50_ms": 1.0, "p99_ms": 2.0}
+    after = {**before, "p50_ms": 2.0, "p99_ms": 4.0}
+    result = {"solve_p50_ms": 3.0, "solve_p99_ms": 4.5, "targets_met": {}}
+    compare_solves(result, before, after)
+    assert result["solve_p50_vs_bench"] == 2.0  # 3 / mean(1, 2)
+    assert result["solve_p99_vs_bench"] == 1.5  # 4.5 / mean(2, 4)
+    assert result["targets_met"]["solve_p99_vs_bench<=2"] is True
+    assert result["bench_solve_ms"]["after"] == {"p50": 2.0, "p99": 4.0}
+    slow = {"solve_p50_ms": 9.0, "solve_p99_ms": 9.0, "targets_met": {}}
+    compare_solves(slow, before, after)
+    assert slow["targets_met"]["solve_p99_vs_bench<=2"] is False
+    none = {"solve_p50_ms": None, "solve_p99_ms": None, "targets_met": {}}
+    compare_solves(none, before, after)
+    assert (
+        none["solve_p99_vs_bench"] is None and none["targets_met"]["solve_p99_vs_bench<=2"] is None
+    )
+
+
+def test_the_reference_is_the_bench_default_entry():
+    ref = reference_solves(n_solves=6)
+    assert ref.get("default") is True
+    assert ref["hard_problems"] > 0 and ref["solves"] == 6 + ref["hard_problems"]
+    assert 0.0 < ref["p50_ms"] <= ref["p99_ms"]

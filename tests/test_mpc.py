@@ -67,6 +67,19 @@ def test_dof_term_alone_reaches_desired_near_and_far(mpc):
     assert dof.far_m == pytest.approx(7.0, abs=0.05)
 
 
+@pytest.mark.parametrize("mode", ["rti", "full"])
+def test_a_solve_reports_its_cpu_time_beside_its_wall_time(mode):
+    # The daemon tells a solver that waited for a CPU from one that worked by these two.
+    mpc = CineMpc(MpcSettings(mode=mode), CAMERA)
+    step = StepReference(focus=FocusReference(4.0, 7.0, near_weight=10.0, far_weight=10.0))
+    _, plans = fly(mpc, start_state(), constant_reference(mpc.horizon, step), ticks=3)
+    for plan in plans:
+        st = plan.stats
+        assert st is not None and st.cpu_time_s is not None
+        # One thread: its CPU time within the wall time (the clocks' resolution aside).
+        assert 0.0 < st.cpu_time_s <= st.solve_time_s + 1e-3
+
+
 def test_composition_term_alone_puts_the_point_on_its_pixel(mpc):
     nose = TARGET + np.array([0.0, 0.0, -1.65])
     step = StepReference(points=(PointReference("man", "nose", nose, (640.0, 180.0), 1.0),))

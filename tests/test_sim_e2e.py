@@ -28,6 +28,8 @@ def test_sim_flies_the_shot(sim_flights, backend, autopilot):
     assert summary["gimbal_commands_sent"] > 100
     assert summary["lens_commands_sent"] > 100
     assert summary["min_target_distance_m"] >= 2.0 - 0.2
+    # The solver's CPU time is logged beside its wall time (one thread: never more).
+    assert 0.0 < summary["solve_cpu_p99_ms"] <= summary["solve_p99_ms"] + 1.0
     seq2 = summary["sequences"]["seq2_high_angle"]
     assert seq2["focus_near_rmse_m"] < 1.0
     channels = {c for c, _, _ in read_flight(summary["flight_log"])}

@@ -743,6 +743,7 @@ class CineMpc:
         solver = self._solver if guess is not None else self._cold_solver
         args = {"x0": w0, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         sol: Any = None
         stats: SolveStats | None = None
         rti_iterations = 0
@@ -792,6 +793,7 @@ class CineMpc:
                     success=True,
                     iterations=rti_iterations,
                     solve_time_s=time.perf_counter() - t0,
+                    cpu_time_s=time.thread_time() - c0,
                     status="rti",
                 )
         rescue_tried = False
@@ -811,6 +813,7 @@ class CineMpc:
                         success=True,
                         iterations=int(st.get("iter_count", -1)),
                         solve_time_s=time.perf_counter() - t0,
+                        cpu_time_s=time.thread_time() - c0,
                         status=f"rescue first: {st.get('return_status', '')}",
                     )
                 else:
@@ -828,6 +831,7 @@ class CineMpc:
                 success=bool(st.get("success", False)),
                 iterations=rti_iterations + int(st.get("iter_count", -1)),
                 solve_time_s=time.perf_counter() - t0,
+                cpu_time_s=time.thread_time() - c0,
                 status=str(st.get("return_status", "")),
             )
         elapsed = stats.solve_time_s
@@ -845,6 +849,7 @@ class CineMpc:
                 iterations=stats.iterations + int(st.get("iter_count", -1)),
                 solve_time_s=elapsed,
                 status=str(st.get("return_status", "")),
+                cpu_time_s=time.thread_time() - c0,
             )
             if stats.success and guess is not None:
                 self._rescue_first = _RESCUE_FIRST_TICKS

@@ -32,6 +32,10 @@ class SolveStats:
     iterations: int
     solve_time_s: float
     status: str
+    #: CPU time the solving thread spent over the same interval as ``solve_time_s``
+    #: (``time.thread_time``): where the wall time is longer, the solver waited for a
+    #: CPU (another process ran) rather than worked.
+    cpu_time_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -590,6 +590,7 @@ class Daemon:
             "focus_distance_m": plan.states[:, model.FOCUS].tolist(),
             "f_number": plan.states[:, model.APERTURE].tolist(),
             "solve_time_s": result.stats.solve_time_s if result.stats else None,
+            "solve_cpu_s": result.stats.cpu_time_s if result.stats else None,
             "success": not isinstance(result, SolveFailure),
         }  # fmt: skip
         self.log(ch.PLAN, body)

@@ -136,6 +136,7 @@ def _schemas() -> dict[str, JsonSchema]:
                 "focus_distance_m": _series(_NUMBER, "focus distance [m]"),
                 "f_number": _series(_NUMBER, "f-number [1]"),
                 "solve_time_s": _num("solver wall time [s]"),
+                "solve_cpu_s": _num("solver thread CPU time over the same interval [s]"),
                 "success": _BOOL,
             },
             ["stamp_s", "dt_s", "kind", "position_ned_m"],

@@ -51,7 +51,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--daemon",
         action="store_true",
-        help="instead: the daemon in cinepilot sim (setpoint jitter, latency, CPU, RSS)",
+        help="instead: the daemon in cinepilot sim (setpoint jitter, latency, CPU, RSS, its "
+        "solve times against this bench's default entry run just before and after)",
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4", "ardupilot-sitl", "px4-sitl"),
+        default=None,
+        help="with --daemon: the vehicle cinepilot sim flies (default: the mock ArduPilot; "
+        "*-sitl: the firmware, see cinepilot sim --help)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=30.0,
+        help="with --daemon: seconds of shot script to fly (default 30)",
     )
 
 

@@ -16,7 +16,12 @@ flight log gives, while engaged:
   to the loop and the wait for the next stream tick; the track's transport and its wait
   for the next MPC tick (up to one dt) come on top;
 - CPU % of one core (mean, p95) over the sampling intervals that lie in the engaged
-  window (building the NLP at start-up is not the steady state), and the peak RSS.
+  window (building the NLP at start-up is not the steady state), and the peak RSS;
+- the daemon's solve times (the solver child's wall and CPU time per plan) against the
+  bench's default configuration on the bench's own problems, measured in this run just
+  before and just after the flight (``reference_solves``): the ratio, not the absolute
+  time, is the figure (this shared machine ran the same bench at 1.2 and 2.4 ms p50 twenty
+  minutes apart, its CPU time as much as its wall time).
 
 Wall-clock numbers on a shared machine: read them against their targets with a margin.
 """
@@ -45,8 +50,12 @@ SAMPLE_PERIOD_S = 0.5
 TARGET_JITTER_P99_MS = 10.0
 TARGET_CPU_PERCENT = 25.0
 TARGET_RSS_MB = 300.0
+#: The daemon's solve p99 within this many times the bench's (issue 10).
+TARGET_SOLVE_VS_BENCH = 2.0
 # The sim's setup before the script (takeoff, engagement) and its landing and summary.
 _SIM_OVERHEAD_S = 12.0 + 90.0
+#: More for the firmware: its boot, EKF alignment and GPS fix come first.
+_FIRMWARE_OVERHEAD_S = 180.0
 
 Interval = tuple[float, float]
 
@@ -237,6 +246,16 @@ def analyse(
     latency = snapshot_to_setpoint_ms(plans, setpoints, intervals)
     tracks = [t for t, r in contents.channel(ch.INPUTS_TARGETS) if r.get("accepted")]
     track_total, track_beyond = track_to_setpoint_ms(tracks, plans, setpoints, intervals)
+    # The plans solved while engaged: the ones flown (the daemon also solves on the ground
+    # and while the autopilot lands it, and nothing of those is sent).
+    solves = [
+        p for t, p in contents.channel(ch.PLAN)
+        if p.get("solve_time_s") is not None and _inside(t, intervals)
+    ]  # fmt: skip
+    solve_ms = [float(p["solve_time_s"]) * 1e3 for p in solves]
+    solve_cpu_ms = [
+        float(p["solve_cpu_s"]) * 1e3 for p in solves if p.get("solve_cpu_s") is not None
+    ]
     cpu_all = cpu_percents(samples, clk_tck)
     cpu = [c for t, c in cpu_all if _inside(t, intervals)]
     rss = [kb for s in samples for kb in (s.rss_kb, s.hwm_kb) if kb is not None]
@@ -250,6 +269,9 @@ def analyse(
         "track_to_setpoint_p50_ms": _pct(track_total, 50),
         "track_to_setpoint_p99_ms": _pct(track_total, 99),
         "track_to_setpoint_beyond_tick_wait_p99_ms": _pct(track_beyond, 99),
+        "solve_p50_ms": _pct(solve_ms, 50),
+        "solve_p99_ms": _pct(solve_ms, 99),
+        "solve_cpu_p99_ms": _pct(solve_cpu_ms, 99),
         "cpu_percent_mean": round(sum(cpu) / len(cpu), 2) if cpu else None,
         "cpu_percent_p95": _pct(cpu, 95),
         "rss_peak_mb": None if rss_peak is None else round(rss_peak, 1),
@@ -322,38 +344,89 @@ def _sample(pid: int, epoch_s: float) -> ProcSample | None:
     return ProcSample(time.monotonic(), time.time() - epoch_s, ticks, rss, hwm)
 
 
-def daemon_benchmark(duration_s: float = 30.0, out: Path | None = None) -> dict[str, Any]:
+def reference_solves(n_solves: int = 300, seed: int = 0) -> dict[str, Any]:
+    """``cinepilot bench``'s default entry (the daemon's solver configuration) at the
+    daemon's horizon, on the bench's problems (its seeded closed loop and the recorded hard
+    ones), solved here and now: the baseline the daemon's solve times are read against."""
+    from cinepilot.control.settings import MpcSettings
+    from cinepilot.tools import bench
+
+    n = MpcSettings().horizon
+    problems = bench.record_problems(n, n_solves, seed) + bench.hard_problems(n)
+    solver, variant = next((s, v) for s, v in bench.VARIANTS if bench.is_default(s, v))
+    return bench.run_solver(solver, n, problems, variant)
+
+
+def compare_solves(result: dict[str, Any], before: dict[str, Any], after: dict[str, Any]) -> None:
+    """Adds the bench's p50/p99 before and after the flight and the daemon's ratios to
+    their mean to ``result`` (the daemon bench's dict)."""
+    ref = {q: (float(before[f"{q}_ms"]) + float(after[f"{q}_ms"])) / 2.0 for q in ("p50", "p99")}
+    result["bench_solve_ms"] = {
+        "before": {"p50": before["p50_ms"], "p99": before["p99_ms"]},
+        "after": {"p50": after["p50_ms"], "p99": after["p99_ms"]},
+        "solver": f"{before['solver']} {before['variant']} N={before['horizon']}",
+    }
+    for q in ("p50", "p99"):
+        daemon = result.get(f"solve_{q}_ms")
+        result[f"solve_{q}_vs_bench"] = (
+            None if daemon is None or ref[q] <= 0.0 else round(float(daemon) / ref[q], 2)
+        )
+    ratio = result["solve_p99_vs_bench"]
+    result["targets_met"][f"solve_p99_vs_bench<={TARGET_SOLVE_VS_BENCH:g}"] = (
+        None if ratio is None else ratio <= TARGET_SOLVE_VS_BENCH
+    )
+
+
+def daemon_benchmark(
+    duration_s: float = 30.0,
+    out: Path | None = None,
+    autopilot: str | None = None,
+    seed: int = 7,
+) -> dict[str, Any]:
     """Fly ``duration_s`` of shot script in ``cinepilot sim`` and measure the daemon.
 
     Keys (see the module docstring for definitions): setpoint_rate_hz,
     setpoint_jitter_p50_ms, setpoint_jitter_p99_ms, snapshot_to_setpoint_p50_ms,
     snapshot_to_setpoint_p99_ms, cpu_percent_mean, cpu_percent_p95 (of one core),
-    rss_peak_mb, duration_s (wall time of the sim), plus context. ``out`` keeps the sim's
-    folder (flight log, plots); by default a temporary one is removed.
+    rss_peak_mb, duration_s (wall time of the sim), solve p50/p99 against the bench's
+    (seeded with ``seed``), plus context. ``out`` keeps the sim's folder (flight log,
+    plots); by default a temporary one is removed. ``autopilot``: ``cinepilot sim``'s
+    (the mock by default; ``*-sitl`` the firmware).
     """
+    before = reference_solves(seed=seed)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        return _run_sim(duration_s, out)
-    with tempfile.TemporaryDirectory(prefix="cinepilot-bench-daemon-") as tmp:
-        result = _run_sim(duration_s, Path(tmp))
-    result["flight_log"] = None  # removed with the temporary folder
+        result = _run_sim(duration_s, out, autopilot)
+    else:
+        with tempfile.TemporaryDirectory(prefix="cinepilot-bench-daemon-") as tmp:
+            result = _run_sim(duration_s, Path(tmp), autopilot)
+        result["flight_log"] = None  # removed with the temporary folder
+    compare_solves(result, before, reference_solves(seed=seed))
     return result
 
 
-def _run_sim(duration_s: float, folder: Path) -> dict[str, Any]:
+def _run_sim(duration_s: float, folder: Path, autopilot: str | None = None) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "cinepilot", "sim", "--duration", str(duration_s),
            "--no-frames", "--out", str(folder / "sim")]  # fmt: skip
+    if autopilot is not None:
+        cmd += ["--autopilot", autopilot]
     clk_tck = os.sysconf("SC_CLK_TCK")
     samples: list[ProcSample] = []
     tic = time.monotonic()
     with open(folder / "sim.log", "wb") as log:
         sim = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
         try:
-            pid = _find_daemon(sim, 60.0)
+            extra = _FIRMWARE_OVERHEAD_S if autopilot and autopilot.endswith("-sitl") else 0.0
+            try:
+                pid = _find_daemon(sim, 60.0 + extra)
+            except DaemonBenchError as exc:
+                log.flush()
+                tail = (folder / "sim.log").read_text(errors="replace").strip().splitlines()[-3:]
+                raise DaemonBenchError(f"{exc}: {' / '.join(tail)}") from None
             epoch = _epoch_of(pid)
             if epoch is None:
                 raise DaemonBenchError(f"daemon {pid} has no --epoch-s: cannot align samples")
-            deadline = time.monotonic() + duration_s + _SIM_OVERHEAD_S
+            deadline = time.monotonic() + duration_s + _SIM_OVERHEAD_S + extra
             next_t = time.monotonic()
             while time.monotonic() < deadline:
                 sample = _sample(pid, epoch)
@@ -382,10 +455,11 @@ def _run_sim(duration_s: float, folder: Path) -> dict[str, Any]:
 def run_daemon_bench(args: argparse.Namespace) -> int:
     """``cinepilot bench --daemon [--json]``."""
     if not args.json:
-        print("cinepilot bench --daemon: flying 30 s of shot script in cinepilot sim ...",
-              file=sys.stderr, flush=True)  # fmt: skip
+        vehicle = args.autopilot or "the mock"
+        print(f"cinepilot bench --daemon: flying {args.duration:g} s of shot script in "
+              f"cinepilot sim ({vehicle}) ...", file=sys.stderr, flush=True)  # fmt: skip
     try:
-        result = daemon_benchmark()
+        result = daemon_benchmark(args.duration, autopilot=args.autopilot, seed=args.seed)
     except (DaemonBenchError, subprocess.SubprocessError, OSError) as exc:
         print(f"cinepilot bench --daemon: {exc}", file=sys.stderr)
         return 1
@@ -399,6 +473,10 @@ def run_daemon_bench(args: argparse.Namespace) -> int:
         ("setpoint jitter p99", "setpoint_jitter_p99_ms", "ms", f"< {TARGET_JITTER_P99_MS:g} ms"),
         ("snapshot -> setpoint p50", "snapshot_to_setpoint_p50_ms", "ms", ""),
         ("snapshot -> setpoint p99", "snapshot_to_setpoint_p99_ms", "ms", ""),
+        ("daemon solve p50", "solve_p50_ms", "ms", ""),
+        ("daemon solve p99", "solve_p99_ms", "ms", ""),
+        ("  its CPU time p99", "solve_cpu_p99_ms", "ms", ""),
+        ("  / the bench's p99", "solve_p99_vs_bench", "x", f"<= {TARGET_SOLVE_VS_BENCH:g}"),
         ("daemon CPU mean (engaged)", "cpu_percent_mean", "% core", f"< {TARGET_CPU_PERCENT:g} %"),
         ("daemon CPU p95 (engaged)", "cpu_percent_p95", "% core", ""),
         ("daemon peak RSS", "rss_peak_mb", "MB", f"< {TARGET_RSS_MB:g} MB"),

@@ -317,7 +317,14 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
     window = [s for t, s in status if start is not None and start <= t <= stop]
     engaged = sum(1 for s in window if s.get("engaged")) / len(window) if window else 0.0
     plans = [p for _, p in contents.channel(ch.PLAN)]
-    solve_ms = [p["solve_time_s"] * 1e3 for p in plans if p.get("solve_time_s") is not None]
+    # Solve times of the plans solved while the script ran (before and after it the daemon
+    # solves too, from the ground or a landing, and none of those plans is flown); failures
+    # below count every plan.
+    flown = [p for t, p in contents.channel(ch.PLAN) if start is not None and start <= t <= stop]
+    solve_ms = [p["solve_time_s"] * 1e3 for p in flown if p.get("solve_time_s") is not None]
+    # The solver's own CPU time (SolveStats.cpu_time_s): wall above it is time the solver
+    # process waited for a CPU while another process ran.
+    cpu_ms = [p["solve_cpu_s"] * 1e3 for p in flown if p.get("solve_cpu_s") is not None]
     scene = Scene(scenario="park", seed=seed)
     scene.set_action(action_s)
     dmin = float("inf")
@@ -356,6 +363,8 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
         "gimbal_commands_sent": len(contents.channel(ch.COMMANDS_GIMBAL)),
         "lens_commands_sent": len(contents.channel(ch.COMMANDS_LENS)),
         "solve_p99_ms": round(float(np.percentile(solve_ms, 99)), 2) if solve_ms else None,
+        "solve_p50_ms": round(float(np.percentile(solve_ms, 50)), 2) if solve_ms else None,
+        "solve_cpu_p99_ms": round(float(np.percentile(cpu_ms, 99)), 2) if cpu_ms else None,
         "solve_failures": sum(1 for p in plans if not p.get("success", True)),
         "min_target_distance_m": round(dmin, 3) if np.isfinite(dmin) else None,
         # The daemon's clock: seconds from the run's start (the firmware's boot) to engaged.
