@@ -75,19 +75,15 @@ def test_gimbal_law_drives_the_camera_to_the_commanded_attitude(flavour):
     gimbal = physics.GimbalState(pitch_rad=0.1, yaw_rad=-0.5)
     limits = physics.GimbalLimits()
     vehicle_yaw, dt = 1.0, 0.01
-    for i in range(300):
+    for _ in range(300):
         vehicle_yaw += 0.2 * dt
         p, y = gimbal_body_targets(pitch, yaw_earth, vehicle_yaw)
         gimbal = step_mount(gimbal, p, y, limits, dt, flavour)
         camera_yaw = math.remainder(vehicle_yaw + gimbal.yaw_rad - 2.0, 2.0 * math.pi)
-        if i == 0:
-            # ArduPilot's servo mount is on its targets at once; PX4's gimbal slews.
-            on_target = gimbal.pitch_rad == pytest.approx(-0.4) and abs(camera_yaw) < 1e-9
-            assert on_target is (flavour == "ardupilot")
-    assert gimbal.pitch_rad == pytest.approx(-0.4, abs=1e-3)
-    # An angle loop with a moving base lags by rate / gain: 0.2 rad/s / 5 1/s.
-    lag = 0.0 if flavour == "ardupilot" else 0.2 / limits.kp_angle_1_s
-    assert abs(camera_yaw) <= lag + 1e-3
+        # ArduPilot's servo mount and PX4's gimbal output are on their targets at once,
+        # the vehicle's turn taken off the earth-frame yaw (as both firmwares report it).
+        assert gimbal.pitch_rad == pytest.approx(-0.4)
+        assert abs(camera_yaw) < 1e-9
 
 
 def test_servo_demand_takes_angle_targets_at_once_and_keeps_rate_axes():
