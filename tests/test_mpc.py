@@ -369,7 +369,10 @@ def test_braking_fallback_stops_the_vehicle():
     assert np.all(np.abs(a[:, 2]) <= 2.0 + 1e-12)
     # A straight stop: the horizontal braking opposes the velocity at the limit.
     assert np.hypot(a[0, 0], a[0, 1]) == pytest.approx(2.0)
-    assert np.cross(a[0, :2], x[model.V][:2]) == pytest.approx(0.0, abs=1e-12)
+    v = x[model.V]
+    # The 2-D cross product (parallel vectors: zero), written out (NumPy 2 deprecates
+    # np.cross of 2-vectors).
+    assert a[0, 0] * v[1] - a[0, 1] * v[0] == pytest.approx(0.0, abs=1e-12)
     # With per-axis limits (north, east, down): the vertical one holds on its own.
     plan = hold_plan(x, 0.0, 0.3, 10, (2.0, 2.0, 1.0))
     assert np.allclose(plan.states[-1][model.V], 0.0, atol=1e-9)
