@@ -344,7 +344,7 @@ def _sample(pid: int, epoch_s: float) -> ProcSample | None:
     return ProcSample(time.monotonic(), time.time() - epoch_s, ticks, rss, hwm)
 
 
-def reference_solves(n_solves: int = 300, seed: int = 0) -> dict[str, Any]:
+def reference_solves(n_solves: int = 300, seed: int = 7) -> dict[str, Any]:
     """``cinepilot bench``'s default entry (the daemon's solver configuration) at the
     daemon's horizon, on the bench's problems (its seeded closed loop and the recorded hard
     ones), solved here and now: the baseline the daemon's solve times are read against."""
