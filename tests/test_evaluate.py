@@ -84,7 +84,27 @@ def test_evaluate_flies_the_whole_script_in_one_flight_by_default(tmp_path, caps
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
     # sim.toml's script: seq. 2, 3 and 5, 15 s each, flown from the take-off hover.
-    assert result["flown"] == {"each_alone": False, "t_start_s": 0.0, "t_end_s": 45.0}
+    assert result["flown"] == {"each_alone": False, "t_start_s": 0.0, "t_end_s": 45.0,
+                               "latency": "measured"}  # fmt: skip
     assert set(result["sequences"]) == {"seq5"}
     assert set(result["sequences"]["seq5"]) == {"cinempc", "baseline"}
     assert result["sequences"]["seq5"]["cinempc"]["solve_failures"] == 0
+
+
+def test_a_fixed_latency_makes_the_evaluation_repeat(tmp_path, capsys):
+    # The measured solve time moves with the machine; --latency-ms fixes it, and the same
+    # config and seed fly the same flight (everything but the solve times themselves).
+    def run() -> dict:
+        args = ["evaluate", "--sequences", "2", "--each-alone", "--latency-ms", "20", "--json",
+                "--no-frames", "--out", str(tmp_path)]  # fmt: skip
+        assert main(args) == 0
+        result = json.loads(capsys.readouterr().out)
+        assert result["flown"]["latency"] == "20 ms"
+        return {
+            c: {k: v for k, v in m.items() if k != "solve_p99_ms"}
+            for c, m in result["sequences"]["seq2"].items()
+        }
+
+    assert run() == run()
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--latency-ms", "-5"])

@@ -5,14 +5,18 @@ over home at the take-off altitude), by the daemon's own tick and command path i
 simulated time (:mod:`cinepilot.evaluation.offline`), once with CineMPC and once with the
 baseline (lens pinned at 35 mm, 5 m, f/4), seeded; ``--sequences`` are the ones reported.
 ``--each-alone`` flies each sequence on its own instead, from a few seconds into the one
-before it. Prints a table, or one JSON object with ``--json``, and writes the paper's
-plots and rendered frames into ``--out``.
+before it. A plan takes effect when its solve finished (its measured time, so the flight
+moves with the machine's speed: `-c paper` seq. 5 gave 27 and 57 px on the same code);
+``--latency-ms`` fixes that delay instead, and the flight repeats. Prints a table, or one
+JSON object with ``--json``, and writes the paper's plots and rendered frames into
+``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -31,6 +35,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--each-alone", action="store_true",
                         help="fly each sequence on its own (from a hover in front of the "
                         "target) instead of the whole script in one flight")  # fmt: skip
+    parser.add_argument("--latency-ms", type=_latency_ms, default=None, metavar="MS",
+                        help="every plan takes effect MS after its snapshot instead of after "
+                        "its measured solve time: the same flight on any machine, whatever "
+                        "its speed (solves over the budget still fail)")  # fmt: skip
+
+
+def _latency_ms(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and 0.0 <= value <= 1000.0):
+        raise argparse.ArgumentTypeError(f"latency must be 0-1000 ms, got {text}")
+    return value
 
 
 def default_out_dir(kind: str) -> Path:
@@ -48,7 +63,8 @@ def load(config_arg: str):  # type: ignore[no-untyped-def]
 
 
 def evaluate(config: Any, numbers: list[int], seed: int, out: Path | None,
-             frames: bool, progress: bool, each_alone: bool = False) -> dict[str, Any]:  # fmt: skip
+             frames: bool, progress: bool, each_alone: bool = False,
+             latency_ms: float | None = None) -> dict[str, Any]:  # fmt: skip
     from cinepilot.evaluation import plots
     from cinepilot.evaluation.metrics import sequence_metrics
     from cinepilot.evaluation.offline import find_sequence, fly, script_window, sequence_window
@@ -63,18 +79,21 @@ def evaluate(config: Any, numbers: list[int], seed: int, out: Path | None,
         for controller in ("cinempc", "baseline"):
             tic = time.perf_counter()
             logs[controller] = fly(config, controller, t0, end, seed=seed,
-                                   start="in_front" if each_alone else "takeoff")  # fmt: skip
+                                   start="in_front" if each_alone else "takeoff",
+                                   latency_s=latency)  # fmt: skip
             if progress:
                 print(f"{what} {controller:8s} flown {t0:.0f}-{end:.0f} s in "
                       f"{time.perf_counter() - tic:.1f} s", file=sys.stderr)  # fmt: skip
         return logs
 
+    latency = None if latency_ms is None else latency_ms / 1000.0
     whole = None if each_alone else flown(*script_window(config), "script")
     result["flown"] = (
         {"each_alone": True} if whole is None
         else {"each_alone": False, "t_start_s": whole["cinempc"].t_start_s,
               "t_end_s": whole["cinempc"].t_end_s}
     )  # fmt: skip
+    result["flown"]["latency"] = "measured" if latency_ms is None else f"{latency_ms:g} ms"
     for number in numbers:
         start, end = sequence_window(config, find_sequence(config, number))
         logs = whole if whole is not None else flown(max(0.0, start - LEAD_IN_S), end,
@@ -128,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else default_out_dir("evaluate")
     tic = time.perf_counter()
     result = evaluate(config, numbers, args.seed, out, not args.no_frames, not args.json,
-                      args.each_alone)  # fmt: skip
+                      args.each_alone, args.latency_ms)  # fmt: skip
     result["out"] = str(out)
     result["wall_time_s"] = round(time.perf_counter() - tic, 1)
     if args.json:
