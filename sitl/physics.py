@@ -351,6 +351,22 @@ def servo_demand(
     return tilt, pan
 
 
+def step_direct_mount(
+    state: GimbalState, pitch: AxisTarget, yaw: AxisTarget, limits: GimbalLimits, dt_s: float
+) -> GimbalState:
+    """One step of a mount the autopilot drives itself (ArduPilot's servo mount, PX4's
+    own gimbal output with MNT_MODE_OUT 0): on its angle targets at once
+    (:func:`servo_demand`), rate-only axes integrated (:func:`step_gimbal`); the rates are
+    the step's change. ``yaw`` in the body frame."""
+    tilt, pan = servo_demand(step_gimbal(state, pitch, yaw, limits, dt_s), pitch, yaw, limits)
+    return GimbalState(
+        pitch_rad=tilt,
+        yaw_rad=pan,
+        pitch_rate_rad_s=(tilt - state.pitch_rad) / dt_s,
+        yaw_rate_rad_s=wrap_pi(pan - state.yaw_rad) / dt_s,
+    )
+
+
 @dataclass(frozen=True)
 class LensLimits:
     """Zoom and focus ranges and motor speeds (full travel fraction per second).

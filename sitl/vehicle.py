@@ -683,10 +683,7 @@ class MockVehicle:
             if _MODE_KINDS.get(self._mode) is ModeKind.LAND:
                 self._armed = False  # both autopilots disarm after touchdown in LAND
 
-        before = self._gimbal
-        self._gimbal = physics.step_gimbal(
-            self._gimbal, self._gimbal_pitch, self._gimbal_body_yaw(), cfg.gimbal, self._dt_s
-        )
+        body_yaw = self._gimbal_body_yaw()
         if cfg.flavour is Flavour.PX4:
             # PX4's own gimbal output (MNT_MODE_OUT 0, as the firmware here runs it; no
             # gimbal device): every update its angle outputs are the setpoint's angles, the
@@ -695,13 +692,12 @@ class MockVehicle:
             # SITL reports the commanded attitude). Rate-only axes integrate the rate. This
             # mock slewed towards angle targets instead, and trailed a turning vehicle by
             # its yaw rate / 5 1/s (0.5 degree, ~10 px of seq. 5's 22 px at 130 mm).
-            tilt, pan = self._servo_demand()
-            dt = self._dt_s
-            self._gimbal = physics.GimbalState(
-                pitch_rad=tilt,
-                yaw_rad=pan,
-                pitch_rate_rad_s=(tilt - before.pitch_rad) / dt,
-                yaw_rate_rad_s=physics.wrap_pi(pan - before.yaw_rad) / dt,
+            self._gimbal = physics.step_direct_mount(
+                self._gimbal, self._gimbal_pitch, body_yaw, cfg.gimbal, self._dt_s
+            )
+        else:
+            self._gimbal = physics.step_gimbal(
+                self._gimbal, self._gimbal_pitch, body_yaw, cfg.gimbal, self._dt_s
             )
         self._lens = physics.step_lens(
             self._lens, self._zoom_goal, self._focus_goal, cfg.lens, self._dt_s

@@ -279,9 +279,8 @@ def _depth_at(plan: Plan, t_s: float) -> float:
     d = plan.aim_depth_m
     if d is None:
         return 0.0
-    k = min(max((t_s - plan.stamp_s) / plan.dt_s, 0.0), float(plan.horizon))
-    i = min(int(k), plan.horizon - 1)
-    w = k - i
+    i = plan.step_index(t_s)
+    w = min(max((t_s - plan.stamp_s) / plan.dt_s - i, 0.0), 1.0)
     lo, hi = float(d[i]), float(d[i + 1])
     if lo <= 0.0 or hi <= 0.0:
         return hi if w >= 0.5 else lo

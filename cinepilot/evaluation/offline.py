@@ -160,16 +160,13 @@ def step_mount(
 ) -> physics.GimbalState:
     """One physics step of the camera mount as the mock has it per flavour (body-frame
     targets). ArduPilot's servo mount and PX4's own gimbal output (MNT_MODE_OUT 0) both put
-    the camera on its angle targets at once, as the firmware reports it
-    (physics.servo_demand); an axis with only a rate target integrates it
-    (physics.step_gimbal). With a slewing model here the offline camera trailed the live
-    one by ~0.2 s at every turn (seq. 5 image 21.7 px offline against 15.1 in `cinepilot
-    sim`, 18.5 with the servo mount)."""
+    the camera on its angle targets at once, as the firmware reports it; an axis with only
+    a rate target integrates it (physics.step_direct_mount). With a slewing model here
+    the offline camera trailed the live one by ~0.2 s at every turn (seq. 5 image 21.7 px
+    offline against 15.1 in `cinepilot sim`, 18.5 with the servo mount)."""
     if flavour not in ("ardupilot", "px4"):
         raise ValueError(f"no camera mount for the autopilot {flavour!r}")
-    gimbal = physics.step_gimbal(gimbal, pitch, yaw, limits, dt_s)
-    tilt, pan = physics.servo_demand(gimbal, pitch, yaw, limits)
-    return replace(gimbal, pitch_rad=tilt, yaw_rad=pan)
+    return physics.step_direct_mount(gimbal, pitch, yaw, limits, dt_s)
 
 
 def fly(
