@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cinepilot.adapters.vehicle import (
+    BackendUnavailableError,
     FlightMode,
     LinkSettings,
     NonFiniteValueError,
@@ -26,12 +27,6 @@ from sitl.vehicle import INSTANT_READINESS as INSTANT
 from tests.test_vehicle_link import steering
 
 OWN = (1, 191)
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def run(body: Callable[[], Awaitable[None]], timeout_s: float = 35.0) -> None:
@@ -52,19 +47,33 @@ async def until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
 
 @asynccontextmanager
 async def connected() -> AsyncIterator[tuple[MockVehicle, VehicleLink]]:
-    port = free_port()
-    vehicle = MockVehicle(
-        VehicleConfig(flavour=Flavour.PX4, gcs_port=port, **INSTANT), MonotonicClock(2.0)
-    )
-    link = open_vehicle_link(
-        "mavsdk",
-        LinkSettings(
-            connection=f"udpin://127.0.0.1:{port}", flavour="px4", allow_flight_commands=True
-        ),
-    )
-    vehicle.start()
+    # A free port is free only until someone binds it: the mock's own socket (bound while
+    # the probe still holds the port, so never that one) or any other process's. When
+    # mavsdk_server cannot bind it (seen once in CI: BIND_ERROR), another port is taken.
+    for attempt in range(3):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = int(probe.getsockname()[1])
+            vehicle = MockVehicle(
+                VehicleConfig(flavour=Flavour.PX4, gcs_port=port, **INSTANT), MonotonicClock(2.0)
+            )
+        link = open_vehicle_link(
+            "mavsdk",
+            LinkSettings(
+                connection=f"udpin://127.0.0.1:{port}", flavour="px4", allow_flight_commands=True
+            ),
+        )
+        vehicle.start()
+        try:
+            await link.start()
+        except BackendUnavailableError as exc:
+            await link.close()
+            await asyncio.to_thread(vehicle.stop)
+            if "BIND_ERROR" in str(exc) and attempt < 2:
+                continue
+            raise
+        break
     try:
-        await link.start()
         yield vehicle, link
     finally:
         await link.close()
