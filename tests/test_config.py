@@ -159,7 +159,7 @@ def test_paper_config_camera_and_controller_settings() -> None:
     assert settings.horizon == 5
     assert settings.solver == "fatrop"
     assert settings.max_targets == 2
-    # Seq. 4's close-up and seq. 5's nose and knees of the man overlap during the blend.
+    # Seq. 4's long shot (head top, feet) and seq. 5's nose of the man overlap in the blend.
     assert settings.max_points_per_target == 3
     assert settings.lens == LensLimits(
         focal_length_mm=Bounds(20.0, 300.0),
@@ -316,7 +316,7 @@ def test_config_error_lists_every_issue() -> None:
 
 def test_cross_table_issues_are_all_reported_together() -> None:
     text = edit(PAPER, "start_s = 45.0", "start_s = 44.0")
-    text = edit(text, 'presets = ["close_up", "front"]', 'presets = ["close_up", "frnt"]')
+    text = edit(text, 'presets = ["long", "front"]', 'presets = ["long", "frnt"]')
     text = edit(text, 'to_target = "woman"', 'to_target = "wman"')
     with pytest.raises(ConfigError) as info:
         parse_config(text)
@@ -564,16 +564,16 @@ BAD = [
     ),
     Bad(
         "unknown preset",
-        _text('presets = ["close_up", "front"]', 'presets = ["close_up", "frnt"]'),
+        _text('presets = ["long", "front"]', 'presets = ["long", "frnt"]'),
         "shots.sequences[3].targets.man.presets[1]",
         "'frnt'",
         "did you mean 'front'?",
     ),
     Bad(
         "conflicting presets",
-        _text('presets = ["close_up", "front"]', 'presets = ["close_up", "cowboy"]'),
+        _text('presets = ["long", "front"]', 'presets = ["long", "cowboy"]'),
         "shots.sequences[3].targets.man.presets",
-        "['close_up', 'cowboy']",
+        "['long', 'cowboy']",
         "both set the shot size",
     ),
     Bad(
@@ -609,7 +609,7 @@ BAD = [
     ),
     Bad(
         "distance inside the safety distance",
-        _text("distance_m = 6.0", "distance_m = 1.0"),
+        _text("distance_m = 20.0", "distance_m = 1.0"),
         "shots.sequences[3].targets.man.distance_m",
         "1.0",
         "below safety.min_target_distance_m (2 m)",

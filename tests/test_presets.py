@@ -296,7 +296,7 @@ PAPER = (REPO / "configs" / "paper.toml").read_text()
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_every_preset_works_in_a_config(name: str) -> None:
-    old = 'presets = ["close_up", "front"]\ndistance_m = 6.0'
+    old = 'presets = ["long", "front"]\ndistance_m = 20.0'
     assert old in PAPER
     config = parse_config(PAPER.replace(old, f'presets = ["{name}"]'))
     shot = config.shot_script().sequences[3].target("man")
