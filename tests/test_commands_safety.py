@@ -21,6 +21,7 @@ from cinepilot.control.commands import (
     with_drag_feed_forward,
 )
 from cinepilot.control.fallback import hold_plan
+from cinepilot.control.plan import Plan
 from cinepilot.control.references import HorizonReference, PointReference, StepReference
 from cinepilot.control.safety import (
     clamp_gimbal_command,
@@ -252,6 +253,49 @@ def test_gimbal_is_aimed_from_the_measured_position():
     g.update(replace(plan, aim_depth_m=np.zeros(6)), 0.0)
     assert (g.commands(0.1, measured)[1].pitch_rad, g.commands(0.1, measured)[1].yaw_rad) == (
         pytest.approx(pitch0), pytest.approx(yaw0))  # fmt: skip
+
+
+def test_gimbal_is_aimed_half_a_stream_period_ahead():
+    # The autopilot holds a gimbal command until the next one: aimed at the plan's camera
+    # half a period later, the held angle is centred on the interval it is held for,
+    # instead of trailing the plan by up to a whole period.
+    yaw_rate = 0.5  # rad/s, the level camera turning while the vehicle flies east at 2 m/s
+    u = np.zeros(model.NU)
+    u[model.OMEGA.start + 1] = yaw_rate  # about the camera's y axis: earth yaw when level
+    x = model.DroneState(np.array([0.0, 0.0, -5.0]), np.array([0.0, 2.0, 0.0]),
+                         camera_rotation(0.0, 0.0, 0.0), 35.0, 5.0, 4.0).to_vector()  # fmt: skip
+    states = [x]
+    for _ in range(5):
+        states.append(np.asarray(model.step(states[-1], u, 0.3), dtype=float).ravel())
+    plan = Plan(0.0, 0.3, np.array(states), np.tile(u, (5, 1)), aim_depth_m=np.full(6, 10.0))
+    period = 0.05
+    led = PlanFollower(blend_s=0.3, gimbal_lead_s=0.5 * period)
+    plain = PlanFollower(blend_s=0.3)
+    led.update(plan, 0.0)
+    plain.update(plan, 0.0)
+    t = 0.4
+    vehicle, gimbal, lens = led.commands(t)
+    plain_vehicle, plain_gimbal, plain_lens = plain.commands(t)
+    # Only the gimbal's angles lead; the vehicle and the lens are the plan's at t.
+    assert np.array_equal(vehicle.position_ned_m, plain_vehicle.position_ned_m)
+    assert vehicle.yaw_rad == plain_vehicle.yaw_rad
+    assert lens == plain_lens
+    ahead = plain.commands(t + 0.5 * period)[1]
+    assert (gimbal.pitch_rad, gimbal.yaw_rad) == pytest.approx((ahead.pitch_rad, ahead.yaw_rad))
+    assert gimbal.yaw_rad - plain_gimbal.yaw_rad == pytest.approx(yaw_rate * 0.5 * period, rel=0.05)
+    # Held over [t, t + period], the command is at most half a period's turn from the plan.
+    worst = max(abs(gimbal.yaw_rad - plain.commands(t + dt)[1].yaw_rad)
+                for dt in np.linspace(0.0, period, 11))  # fmt: skip
+    assert worst == pytest.approx(yaw_rate * 0.5 * period, rel=0.05)
+    # Aimed from a measured position: the measurement moves on with the plan over the lead.
+    measured = plan.sample(t)[0][model.P] + np.array([0.0, 0.0, -0.3])
+    x_ahead = plan.sample(t + 0.5 * period)[0]
+    want = aimed_from(x_ahead[model.P], x_ahead[model.ROT].reshape(3, 3), 10.0,
+                      measured + x_ahead[model.P] - plan.sample(t)[0][model.P])  # fmt: skip
+    assert (led.commands(t, measured)[1].pitch_rad, led.commands(t, measured)[1].yaw_rad) == (
+        pytest.approx(want))  # fmt: skip
+    with pytest.raises(ValueError):
+        PlanFollower(gimbal_lead_s=-0.01)
 
 
 def test_aim_correction_is_bounded():

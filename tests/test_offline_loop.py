@@ -28,10 +28,12 @@ from sitl import physics
 
 #: seq. 5 (the cowboy shot) image error bound, px, over its second half. Measured on
 #: sim.toml, seed 0, the whole script in one flight, fixed latencies of 0 / 20 / 50 ms:
-#: ArduPilot's servo mount and copter 18.0 / 18.6 / 19.7 px; PX4's gimbal output and its
+#: ArduPilot's servo mount and copter 11.4 / 11.8 / 12.6 px; PX4's gimbal output and its
 #: dragging copter (sitl.physics.PX4_SIH_COPTER) with the drag feed-forward `cinepilot sim`
-#: sets, 23.0 / 24.0 / 25.8 px (25.0 / 25.4 / 26.2 while the mock's PX4 gimbal slewed;
-#: without the feed-forward 103-140 px: the camera reaches the
+#: sets, 14.2 / 15.1 / 17.2 px. (Before the follower aimed each held gimbal command half a
+#: stream period ahead and this loop ticked at the daemon's phase: 18.0 / 18.6 / 19.7 and
+#: 23.0 / 24.0 / 25.8; while the mock's PX4 gimbal slewed 25.0 / 25.4 / 26.2; without the
+#: drag feed-forward 103-140 px: the camera reaches the
 #: cowboy framing 3 s late). (When this loop slewed the gimbal for both flavours, the
 #: flight had two outcomes that a 10 ms change of latency switched between, the camera 8 m
 #: or 25 m off its distance: 24-42 px.) 50 px is above all of them, so a change elsewhere

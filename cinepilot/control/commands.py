@@ -15,6 +15,13 @@ point the plan's axis aims at, at the depth of the shot's framed points
 (:func:`aim_depths`): every framed point at that depth keeps its planned place in the
 image, to first order. The gimbal corrects within its own response, long before the next
 re-plan starts from the measured state.
+
+A gimbal command is held until the next one: the autopilot keeps its earth-frame angles
+for a whole stream period while the shot moves on. The follower therefore aims the gimbal
+at the plan's camera ``gimbal_lead_s`` ahead (half a stream period: the held angle is then
+centred on the interval it is held for, instead of trailing by up to a period). Measured
+offline (sim.toml, 20 Hz stream, camera yaw up to 8 deg/s at 70 mm): a camera that lagged
+the plan by 0.3-0.47 deg in seq. 3 cost 11-20 px of its 16 px image error.
 """
 
 from __future__ import annotations
@@ -142,11 +149,20 @@ class PlanFollower:
     """Samples the current plan, blending in a new plan over ``blend_s`` seconds."""
 
     def __init__(
-        self, blend_s: float = 0.3, derivative_step_s: float = 0.05, accel_window_s: float = 0.0
+        self,
+        blend_s: float = 0.3,
+        derivative_step_s: float = 0.05,
+        accel_window_s: float = 0.0,
+        gimbal_lead_s: float = 0.0,
     ) -> None:
         if blend_s < 0.0 or derivative_step_s <= 0.0 or accel_window_s < 0.0:
             raise ValueError("blend_s and accel_window_s must be >= 0 and derivative_step_s > 0")
+        if not (math.isfinite(gimbal_lead_s) and gimbal_lead_s >= 0.0):
+            raise ValueError(f"gimbal_lead_s must be finite and >= 0, got {gimbal_lead_s!r}")
         self.blend_s = blend_s
+        #: The gimbal is aimed at the plan's camera this long after the sample time: half
+        #: the period its commands are held for (see the module docstring).
+        self.gimbal_lead_s = gimbal_lead_s
         self.derivative_step_s = derivative_step_s
         #: The acceleration feed-forward is the mean of the plan's over this window around
         #: the sample time (the centred difference of the planned velocity): the plan holds
@@ -213,7 +229,9 @@ class PlanFollower:
 
         With the vehicle's ``measured_ned_m`` at ``t_s``, the gimbal is aimed from there
         (:func:`aimed_from`) wherever the plan frames a point; the vehicle's setpoint and
-        the rates' feed-forward are the plan's.
+        the rates' feed-forward are the plan's. The gimbal's angles are the plan's camera
+        ``gimbal_lead_s`` later, aimed from the measured position moved on by the plan's
+        motion over that lead.
         """
         x, u = self.sample(t_s)
         x_next, _ = self.sample(t_s + self.derivative_step_s)
@@ -231,13 +249,15 @@ class PlanFollower:
         _, pitch, yaw = camera_rpy(x[model.ROT].reshape(3, 3))
         _, pitch_n, yaw_n = camera_rpy(x_next[model.ROT].reshape(3, 3))
         yaw_rate = float(wrap_angle(yaw_n - yaw)) / h
-        camera_pitch, camera_yaw = pitch, yaw
+        t_aim = t_s + self.gimbal_lead_s
+        x_aim = x if self.gimbal_lead_s == 0.0 else self.sample(t_aim)[0]
+        rot_aim = x_aim[model.ROT].reshape(3, 3)
+        _, camera_pitch, camera_yaw = camera_rpy(rot_aim)
         if measured_ned_m is not None:
-            depth = self.aim_depth(t_s)
+            depth = self.aim_depth(t_aim)
             if depth >= MIN_AIM_DEPTH_M:
-                camera_pitch, camera_yaw = aimed_from(
-                    x[model.P], x[model.ROT].reshape(3, 3), depth, measured_ned_m
-                )
+                moved = np.asarray(measured_ned_m, dtype=float) + (x_aim[model.P] - x[model.P])
+                camera_pitch, camera_yaw = aimed_from(x_aim[model.P], rot_aim, depth, moved)
         vehicle = VehicleSetpoint(
             stamp_s=t_s,
             position_ned_m=x[model.P].copy(),

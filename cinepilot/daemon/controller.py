@@ -96,6 +96,17 @@ def state_vector(
     return x if bool(np.all(np.isfinite(x))) else None
 
 
+#: MPC ticks start this long before a setpoint tick (see :func:`plan_lead_s`).
+PLAN_LEAD_S = 0.025
+
+
+def plan_lead_s(setpoint_hz: float) -> float:
+    """How long before a setpoint tick an MPC tick takes its snapshot and starts: the
+    solve's p99 with room (measured 14 ms in `cinepilot sim`), at most half a stream
+    period. The daemon and the offline loop both tick at this phase."""
+    return min(PLAN_LEAD_S, 0.5 / setpoint_hz)
+
+
 @dataclass(frozen=True)
 class ClampedCommands:
     """One stream tick's commands after the independent clamp (None: not to be sent)."""
@@ -114,7 +125,8 @@ class TickController:
     :func:`planning_settings` of them (``self.planning``), which the caller's solver must
     be built with. ``drag_1_s``: the airframe's linear drag per unit mass
     (``vehicle.drag_1_s``), added to every engaged setpoint's acceleration feed-forward
-    after the clamp (:func:`with_drag_feed_forward`).
+    after the clamp (:func:`with_drag_feed_forward`). ``command_period_s``: the stream's
+    period, for which each gimbal command is held (the follower aims half of it ahead).
     """
 
     def __init__(
@@ -126,6 +138,7 @@ class TickController:
         margins: PlanMargins | None = None,
         home_ned_m: FloatArray | None = None,
         drag_1_s: float = 0.0,
+        command_period_s: float = 0.05,
     ) -> None:
         if not (math.isfinite(drag_1_s) and drag_1_s >= 0.0):
             raise ValueError(f"drag_1_s must be finite and >= 0, got {drag_1_s!r}")
@@ -136,7 +149,9 @@ class TickController:
         self.script = script
         self.tracker = tracker
         self.home_ned_m = np.zeros(3) if home_ned_m is None else np.asarray(home_ned_m, float)
-        self.follower = PlanFollower(blend_s=limits.dt_s, accel_window_s=limits.dt_s)
+        # Each gimbal command is held for a stream period: aim at the middle of it.
+        self.follower = PlanFollower(blend_s=limits.dt_s, accel_window_s=limits.dt_s,
+                                     gimbal_lead_s=0.5 * command_period_s)  # fmt: skip
         self.targets_fresh = False
         self.clamps: Counter[str] = Counter()
         self._targets_cache: tuple[float, list[FloatArray]] = (-math.inf, [])

@@ -61,7 +61,7 @@ from cinepilot.control.plan import Plan, SolveFailure
 from cinepilot.control.solver_process import SolverProcess, SolverProcessError
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray, camera_rpy
-from cinepilot.daemon.controller import PlanMargins, TickController, state_vector
+from cinepilot.daemon.controller import PlanMargins, TickController, plan_lead_s, state_vector
 from cinepilot.daemon.engagement import Decision, Engagement, EngagementInputs, decide
 from cinepilot.daemon.sdnotify import SdNotifier
 from cinepilot.estimation.tracker import TargetTracker
@@ -101,8 +101,6 @@ class DaemonOptions:
 
 #: Seconds between two ``progress`` events (script time, sequence, state, last solve).
 PROGRESS_PERIOD_S = 2.0
-#: MPC ticks start this long before a setpoint tick (see Daemon.plan_lead_s).
-PLAN_LEAD_S = 0.025
 
 
 class DaemonError(RuntimeError):
@@ -134,7 +132,7 @@ class Daemon:
                               options.altitude_margin_m)  # fmt: skip
         self.controller = TickController(
             self.settings, self.camera, config.shot_script(), self.tracker, margins,
-            drag_1_s=config.vehicle.drag_1_s,
+            drag_1_s=config.vehicle.drag_1_s, command_period_s=1.0 / self.options.setpoint_hz,
         )  # fmt: skip
         self.mpc_settings = self.controller.planning
         self.follower = self.controller.follower
@@ -618,7 +616,7 @@ class Daemon:
     def plan_lead_s(self) -> float:
         """How long before a setpoint tick an MPC tick starts: the solve's p99 with room
         (measured 14 ms in `cinepilot sim`), at most half a stream period."""
-        return min(PLAN_LEAD_S, 0.5 / self.options.setpoint_hz)
+        return plan_lead_s(self.options.setpoint_hz)
 
     async def _stream_loop(self, epoch: float) -> None:
         loop = asyncio.get_running_loop()

@@ -4,7 +4,8 @@ scene -> tracker -> :class:`~cinepilot.daemon.controller.TickController` (the da
 reference, plan adoption, plan following and clamp) -> the link's gimbal law -> the mock
 vehicle's physics (:mod:`sitl.physics`) and the simulated lens. Time advances in fixed
 physics steps; the tracker is fed at the perception rate, commands are streamed at the
-setpoint rate, and the MPC ticks every dt on a snapshot of the state, as the daemon does.
+setpoint rate, and the MPC ticks every dt on a snapshot of the state taken
+:func:`~cinepilot.daemon.controller.plan_lead_s` before a stream tick, as the daemon does.
 A plan takes effect when its solve would have finished: the snapshot's time plus the
 solve's measured latency (rounded up to the physics step), or a fixed ``latency_s``.
 Everything else is seeded: with a fixed latency, two runs with the same arguments are
@@ -28,7 +29,7 @@ from cinepilot.control.plan import Plan, SolveFailure
 from cinepilot.control.references import HorizonReference, StepReference
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray, camera_rotation, look_at
-from cinepilot.daemon.controller import PlanMargins, TickController, state_vector
+from cinepilot.daemon.controller import PlanMargins, TickController, plan_lead_s, state_vector
 from cinepilot.estimation.tracker import TargetTracker
 from cinepilot.estimation.types import TargetPrediction
 from cinepilot.messages.lens import LensCommand, LensState
@@ -197,7 +198,8 @@ def fly(
     tracker = TargetTracker(config.to_tracker_settings())
     # The daemon's default margins (DaemonOptions takes its defaults from PlanMargins).
     ctl = TickController(limits, camera, config.shot_script(), tracker, PlanMargins(),
-                         drag_1_s=config.vehicle.drag_1_s)  # fmt: skip
+                         drag_1_s=config.vehicle.drag_1_s,
+                         command_period_s=1.0 / rates.setpoint_hz)  # fmt: skip
     planning = ctl.planning
     if time_budget_s is not None:
         planning = replace(planning, time_budget_s=time_budget_s)
@@ -232,6 +234,10 @@ def fly(
     dt = rates.physics_dt_s
     steps_per_tick = round(limits.dt_s / dt)
     steps_per_setpoint = round(1.0 / (rates.setpoint_hz * dt))
+    # The daemon's phase: each MPC tick's snapshot is taken plan_lead_s before a stream
+    # tick (to the physics step), not at one, where the camera's last command is a whole
+    # stream period old.
+    lead_steps = round(plan_lead_s(rates.setpoint_hz) / dt)
     steps_per_track = round(1.0 / (rates.perception_hz * dt))
     n_steps = round((t_end_s - t_start_s) / dt)
     last_raw: dict[str, FloatArray] = {}
@@ -297,7 +303,7 @@ def fly(
                 )
             )
         # The daemon's engaged stream tick: the followed plan's commands through the clamp.
-        if i % steps_per_setpoint == 0 and ctl.follower.plan is not None:
+        if (i - lead_steps) % steps_per_setpoint == 0 and ctl.follower.plan is not None:
             commands = ctl.commands(t, np.array(copter.position_ned_m))
             _count(log, commands.reasons)
             sp = commands.vehicle
