@@ -4,6 +4,9 @@ reused and invalidated by the problem shape, and a clear fallback without a comp
 from __future__ import annotations
 
 import logging
+import os
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -188,6 +191,31 @@ def test_a_missing_compiler_falls_back_with_one_message(monkeypatch, caplog, tmp
     assert not list(tmp_path.glob("*.so"))
     x, ref = _problem(SMALL)
     _plan(a.solve(x, ref, 0.0))
+
+
+def test_a_build_killed_midway_is_swept_away_by_the_next(tmp_path):
+    # A service stopped while it compiled leaves its source folder and partial library in
+    # the cache (not in /tmp); the next build removes those of processes that are gone.
+    compiler = codegen.find_compiler()
+    if compiler is None:
+        pytest.skip("no C compiler on this machine")
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = int(gone.stdout)
+    (tmp_path / f".build-{dead}-x1y2").mkdir()
+    (tmp_path / f".build-{dead}-x1y2" / "cinempc.c").write_text("/* cut short */")
+    (tmp_path / f".cinempc-abc.so.{dead}.tmp").write_bytes(b"\0")
+    alive = tmp_path / f".build-{os.getppid()}-z9"  # a build still running elsewhere
+    alive.mkdir()
+
+    def generate(c_path: str) -> None:
+        with open(c_path, "w") as f:
+            f.write("double twice(double x) { return 2.0 * x; }\n")
+
+    lib = codegen.ensure_library("tiny", {"shape": 1}, generate, compiler, directory=tmp_path)
+    assert lib is not None and lib.built and lib.path.exists()
+    left = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("."))
+    assert left == [alive.name]
 
 
 def test_cache_directory_follows_the_platform(monkeypatch, tmp_path):

@@ -184,8 +184,45 @@ def ensure_library(
             lock_path.unlink(missing_ok=True)
 
 
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
+
+
+def _build_owner(path: Path) -> int | None:
+    """The pid in a build's leftover name: ``.build-PID-*`` or ``.NAME.PID.tmp``."""
+    parts = path.name.split("-") if path.name.startswith(".build-") else path.name.split(".")
+    field = parts[1] if path.name.startswith(".build-") else (parts[-2] if len(parts) > 2 else "")
+    return int(field) if field.isdigit() else None
+
+
+def sweep_stale_builds(directory: Path) -> list[Path]:
+    """Remove what builds in ``directory`` left behind when their process died midway
+    (a service stopped while it compiled): source folders and partial libraries whose
+    process no longer runs. Returns what was removed."""
+    removed = []
+    for path in [*directory.glob(".build-*"), *directory.glob(".*.tmp")]:
+        pid = _build_owner(path)
+        if pid is None or pid == os.getpid() or _process_alive(pid):
+            continue
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
+
+
 def _build(name: str, generate: Callable[[str], None], compiler: Compiler, target: Path) -> None:
-    with tempfile.TemporaryDirectory(prefix="cinepilot-codegen-") as tmp:
+    sweep_stale_builds(target.parent)
+    # The source is written beside the cache, not in /tmp: a build killed midway leaves
+    # it where the next build sweeps it away.
+    with tempfile.TemporaryDirectory(prefix=f".build-{os.getpid()}-", dir=target.parent) as tmp:
         source = Path(tmp) / f"{name}.c"
         generate(str(source))
         partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
