@@ -26,6 +26,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -194,11 +195,14 @@ def _process_alive(pid: int) -> bool:
     return True
 
 
+#: What a build leaves while it runs: its source folder and its partial library.
+_BUILD_LEFTOVER = re.compile(r"\.build-(\d+)-.*|\..*\.(\d+)\.tmp")
+
+
 def _build_owner(path: Path) -> int | None:
     """The pid in a build's leftover name: ``.build-PID-*`` or ``.NAME.PID.tmp``."""
-    parts = path.name.split("-") if path.name.startswith(".build-") else path.name.split(".")
-    field = parts[1] if path.name.startswith(".build-") else (parts[-2] if len(parts) > 2 else "")
-    return int(field) if field.isdigit() else None
+    m = _BUILD_LEFTOVER.fullmatch(path.name)
+    return None if m is None else int(m.group(1) or m.group(2))
 
 
 def sweep_stale_builds(directory: Path) -> list[Path]:

@@ -614,8 +614,7 @@ class Daemon:
 
     @property
     def plan_lead_s(self) -> float:
-        """How long before a setpoint tick an MPC tick starts: the solve's p99 with room
-        (measured 14 ms in `cinepilot sim`), at most half a stream period."""
+        """How long before a setpoint tick an MPC tick starts (controller.plan_lead_s)."""
         return plan_lead_s(self.options.setpoint_hz)
 
     async def _stream_loop(self, epoch: float) -> None:
