@@ -136,6 +136,18 @@ def test_reference_velocity_is_the_framed_targets_mean():
     ref = HorizonReference(tuple(step(0.3 * k) for k in range(1, 6)))
     for i in range(5):
         np.testing.assert_allclose(reference_velocity(ref, i, 0.3), [0.5, 1.0, 0.0], atol=1e-9)
+    # The same targets listed in another order at one step, or one of them missing there:
+    # the velocity is still each step's common targets' mean.
+    swapped = StepReference(targets=step(0.9).targets[::-1])
+    ref_swapped = HorizonReference((*ref.steps[:2], swapped, *ref.steps[3:]))
+    for i in range(5):
+        np.testing.assert_allclose(
+            reference_velocity(ref_swapped, i, 0.3), [0.5, 1.0, 0.0], atol=1e-9
+        )
+    alone = StepReference(targets=step(0.9).targets[:1])
+    ref_alone = HorizonReference((*ref.steps[:2], alone, *ref.steps[3:]))
+    for i, want in enumerate([[0.5, 1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 1.0, 0.0]]):
+        np.testing.assert_allclose(reference_velocity(ref_alone, i, 0.3), want, atol=1e-9)
     # Nothing framed, or a one-step horizon: damped towards a hover.
     np.testing.assert_array_equal(
         reference_velocity(HorizonReference((StepReference(),) * 5), 2, 0.3), 0

@@ -340,19 +340,84 @@ def test_the_buffered_iteration_takes_the_step_the_functions_compute():
     x, ref = _problem(mpc.settings)
     p, _ = mpc.parameters(x, ref, np.zeros(3))
     lbw, ubw, lbg, ubg = mpc._lbw, mpc._ubw, mpc._lbg, mpc._ubg
+    # The QP holds every row but the initial ones, and every variable but x_0.
+    rows, free = it._rows, slice(model.NX, None)
+    assert not rows[model.NX : 2 * model.NX].any() and rows.sum() == len(rows) - model.NX
     neg = it._sign < 0
-    lo, hi = np.where(neg, -ubg, lbg), np.where(neg, -lbg, ubg)
+    lbg_qp, ubg_qp = lbg[rows], ubg[rows]
+    lo, hi = np.where(neg, -ubg_qp, lbg_qp), np.where(neg, -lbg_qp, ubg_qp)
     w = np.clip(mpc.initial_guess(x, None, 0.0), lbw, ubw)
     steps = []
     for _ in range(3):
         h, grad, g, jg = it._fn(w, p)
         g = np.asarray(g).ravel()
-        qp = it._qp(h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=lbw - w, ubx=ubw - w)
+        qp = it._qp(
+            h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=(lbw - w)[free], ubx=(ubw - w)[free]
+        )
         assert it._qp.stats()["success"]
-        expected = np.asarray(it._rollout(w + np.asarray(qp["x"]).ravel())).ravel()
+        dw = np.concatenate([np.zeros(model.NX), np.asarray(qp["x"]).ravel()])
+        expected = np.asarray(it._rollout(w + dw)).ravel()
         got = it.iterate(w, p, lbw, ubw, lbg, ubg, steps=1, tol=1e-3).w
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         steps.append(float(np.max(np.abs(got - w))))
         w = got
     assert steps[0] > 0.0 and steps[1] > 0.0 and steps[1] != steps[0]
     assert isinstance(it._fn, ca.Function)
+
+
+def test_the_compiled_guess_shifts_the_plan_and_brakes_after_it():
+    # The RTI's guess is one compiled call: the previous plan's inputs shifted to now,
+    # rolled out from the measured state, and braking (fallback.braking_input, from the
+    # state reached) where the plan has run out. The full solve's numpy guess must agree
+    # where no braking is needed, and the cost terms of a plan agree with the NLP's own.
+    from cinepilot.control import fallback
+
+    settings = MpcSettings(rescue_solver=None)
+    rti = CineMpc(settings, CAMERA)
+    full = CineMpc(replace(settings, mode="full"), CAMERA)
+    assert rti._rti is not None and full._rti is None
+    x, ref = _problem(settings)
+    plan = _plan(rti.solve(x, ref, 0.0))
+    n, dt, stride = rti.horizon, settings.dt_s, model.NX + model.NU
+    x_now = x.copy()
+    x_now[model.P] += [0.1, -0.2, 0.05]
+    # Within the plan's first step: every input comes from the plan.
+    np.testing.assert_allclose(
+        rti.initial_guess(x_now, plan, 0.1), full.initial_guess(x_now, plan, 0.1), atol=1e-9
+    )
+    # Two and a half steps on: the last three steps brake from the rolled-out states.
+    now = 2.5 * dt
+    w = rti.initial_guess(x_now, plan, now)
+    np.testing.assert_allclose(w[: model.NX], x_now)
+    box = settings.safety.plan_acceleration_box_m_s2
+    for k in range(n):
+        xk = w[k * stride : k * stride + model.NX]
+        uk = w[k * stride + model.NX : (k + 1) * stride]
+        if now + k * dt < plan.end_s:
+            np.testing.assert_array_equal(uk, plan.inputs[plan.step_index(now + k * dt)])
+        else:
+            np.testing.assert_allclose(uk, fallback.braking_input(xk, dt, box), atol=1e-12)
+        np.testing.assert_allclose(
+            w[(k + 1) * stride : (k + 1) * stride + model.NX], model.step(xk, uk, dt), atol=1e-9
+        )
+    # A hold (or no plan left) brakes from the first step; no plan is the zero input.
+    hold = fallback.hold_plan(x, 0.0, dt, n, box)
+    w_hold = rti.initial_guess(x_now, hold, 0.1)
+    np.testing.assert_allclose(
+        w_hold[model.NX : stride], fallback.braking_input(x_now, dt, box), atol=1e-12
+    )
+    w_zero = rti.initial_guess(x_now, None, 0.0)
+    assert not np.any(w_zero[model.NX : stride])
+    # The plan's cost breakdown: the compiled terms are the NLP's.
+    p, _ = rti.parameters(x, ref, np.zeros(3))
+    w_plan = np.concatenate(
+        [np.concatenate([plan.states[k], plan.inputs[k]]) for k in range(n)] + [plan.states[n]]
+    )
+    expected = [float(v) for v in rti._terms(w_plan, p)]
+    np.testing.assert_allclose(rti._rti.terms(w_plan, p), expected, rtol=1e-12)
+    assert plan.costs is not None
+    np.testing.assert_allclose(
+        [plan.costs.dof, plan.costs.image, plan.costs.pose, plan.costs.regularisation],
+        expected,
+        rtol=1e-9,
+    )

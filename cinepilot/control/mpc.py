@@ -80,17 +80,35 @@ def reference_velocity(reference: HorizonReference, i: int, dt_s: float) -> Floa
     the finite difference of their predicted positions to the neighbouring step (the
     predictions are the tracker's). Zero where nothing is framed or the horizon has one
     step: the camera is damped towards a hover."""
+    return reference_velocities(reference, dt_s)[i]
+
+
+def reference_velocities(reference: HorizonReference, dt_s: float) -> FloatArray:
+    """:func:`reference_velocity` at every step (N x 3), in one pass."""
     steps = reference.steps
-    if len(steps) < 2:
-        return np.zeros(3)
-    j = i + 1 if i + 1 < len(steps) else i - 1
-    here = {t.target_id: np.asarray(t.position_ned_m, dtype=float) for t in steps[i].targets}
-    there = {t.target_id: np.asarray(t.position_ned_m, dtype=float) for t in steps[j].targets}
-    common = [tid for tid in here if tid in there]
-    if not common:
-        return np.zeros(3)
-    v = np.mean([there[tid] - here[tid] for tid in common], axis=0) / ((j - i) * dt_s)
-    return np.asarray(v if np.all(np.isfinite(v)) else np.zeros(3), dtype=float)
+    n = len(steps)
+    out = np.zeros((n, 3))
+    if n < 2:
+        return out
+    ids = [tuple(t.target_id for t in step.targets) for step in steps]
+    if ids[0] and all(i == ids[0] for i in ids):
+        # The same targets in the same order at every step (the usual case): one
+        # difference over the stacked positions.
+        pos = np.array([[t.position_ned_m for t in step.targets] for step in steps], dtype=float)
+        diff = np.mean(pos[1:] - pos[:-1], axis=1) / dt_s  # (N-1) x 3
+        out[:-1] = diff
+        out[-1] = diff[-1]
+    else:
+        for i in range(n):
+            j = i + 1 if i + 1 < n else i - 1
+            here = {t.target_id: t.position_ned_m for t in steps[i].targets}
+            there = {t.target_id: t.position_ned_m for t in steps[j].targets}
+            common = [tid for tid in here if tid in there]
+            if common:
+                d = [np.asarray(there[tid], dtype=float) - here[tid] for tid in common]
+                out[i] = np.mean(d, axis=0) / ((j - i) * dt_s)
+    out[~np.all(np.isfinite(out), axis=1)] = 0.0
+    return out
 
 
 class _Layout:
@@ -596,6 +614,8 @@ class CineMpc:
         zero input from the current state (never zeros: the aperture would be 0)."""
         n = self.horizon
         s = self.settings
+        if self._rti is not None:
+            return self._rti_guess(x0, warm_start, now_s)
         if warm_start is not None and warm_start.dt_s == s.dt_s and now_s < warm_start.end_s:
             guess_plan = continue_plan(warm_start, now_s, n, s.safety.plan_acceleration_box_m_s2)
             states = guess_plan.states.copy()
@@ -605,12 +625,35 @@ class CineMpc:
             inputs = np.zeros((n, model.NU))
         # Anchored on the measured state: the shifted (or zero) inputs rolled out from it.
         states[0] = x0
-        if self._rti is not None:
-            # The compiled rollout of the same model (N numpy model steps less per solve).
-            return self._rti.rollout(_stage_ordered(states, inputs))
         for k in range(n):
             states[k + 1] = model.step(states[k], inputs[k], s.dt_s)
         return _stage_ordered(states, inputs)
+
+    def _rti_guess(self, x0: FloatArray, warm_start: Plan | None, now_s: float) -> FloatArray:
+        """:meth:`initial_guess` through the compiled rollout (rti.guess_function): the
+        inputs ``continue_plan`` would shift out of ``warm_start`` and the braking after
+        them, rolled out from ``x0`` in one call instead of 2N numpy model steps (the
+        braking from the states of that rollout, not of the previous plan's sample)."""
+        assert self._rti is not None
+        n = self.horizon
+        s = self.settings
+        dt = s.dt_s
+        inputs = np.zeros((n, model.NU))
+        keep = np.zeros(n)
+        box = np.asarray(s.safety.plan_acceleration_box_m_s2, dtype=float)
+        if warm_start is not None and warm_start.dt_s == dt and now_s < warm_start.end_s:
+            prev = warm_start
+            source_end = prev.end_s if prev.kind == "mpc" else prev.source_end_s
+            if source_end is None or now_s >= source_end:
+                # continue_plan's hold: braking from the first step.
+                return self._rti.guess(x0, inputs, keep, box)
+            t = now_s + dt * np.arange(n)
+            index = np.floor((t - prev.stamp_s) / dt + 1e-9).astype(int)
+            inputs[:] = prev.inputs[np.clip(index, 0, prev.horizon - 1)]
+            keep[:] = t < prev.end_s
+        else:
+            keep[:] = 1.0  # zero input
+        return self._rti.guess(x0, inputs, keep, box)
 
     def parameters(
         self, x0: FloatArray, reference: HorizonReference, home_ned_m: FloatArray
@@ -621,55 +664,60 @@ class CineMpc:
             raise ValueError(
                 f"reference has {len(reference.steps)} steps, the horizon is {self.horizon}"
             )
+        n = self.horizon
+        n_targets, n_points = lay.max_targets, lay.max_points
         p = np.zeros(lay.size)
         p[0 : model.NX] = x0
         p[model.NX : model.NX + 3] = home_ned_m
-        used = np.zeros((self.horizon, lay.max_targets), dtype=bool)
+        used = np.zeros((n, n_targets), dtype=bool)
         per_target = self.settings.max_points_per_target
-        for k, step in enumerate(reference.steps, start=1):
-            o = lay.stage(k)
+        focus = np.empty((n, _FOCUS_PARAMS))
+        # Unused target slots sit far away with zero weight and no distance constraint.
+        targets = np.zeros((n, n_targets, _TARGET_PARAMS))
+        targets[:, :, 0:3] = x0[model.P] + np.array([1000.0, 0.0, 0.0])
+        targets[:, :, 5:14] = np.eye(3).reshape(9)
+        points = np.zeros((n, n_points, _POINT_PARAMS))
+        for k, step in enumerate(reference.steps):
             fr = step.focus
             # The inverse-distance far error is scaled by Df*^2 (see costs.dof_cost), capped
             # at four times the desired near limit: continuous as Df* blends to infinity.
             inv_far = 0.0 if math.isinf(fr.far_m) else 1.0 / fr.far_m
             scale = min(fr.far_m, 4.0 * max(fr.near_m, 1.0)) ** 2
-            p[o : o + 5] = [fr.near_m, inv_far, scale, fr.near_weight, fr.far_weight]
-            m = lay.motion(k)
-            p[m : m + 3] = reference_velocity(reference, k - 1, self.settings.dt_s)
-            if len(step.targets) > lay.max_targets:
+            focus[k] = (fr.near_m, inv_far, scale, fr.near_weight, fr.far_weight)
+            if len(step.targets) > n_targets:
                 raise ValueError(
-                    f"{len(step.targets)} targets, the problem was built for {lay.max_targets}"
+                    f"{len(step.targets)} targets, the problem was built for {n_targets}"
                 )
-            slot_of: dict[str, int] = {}
             for i, tr in enumerate(step.targets):
-                t = lay.target(k, i)
-                slot_of[tr.target_id] = i
-                p[t : t + 3] = tr.position_ned_m
-                p[t + 3] = tr.desired_distance_m
-                p[t + 4] = tr.distance_weight
-                p[t + 5 : t + 14] = np.asarray(tr.desired_camera_rotation, dtype=float).reshape(9)
-                p[t + 14] = tr.rotation_weight
-                used[k - 1, i] = True
+                row = targets[k, i]
+                row[0:3] = tr.position_ned_m
+                row[3] = tr.desired_distance_m
+                row[4] = tr.distance_weight
+                row[5:14] = np.asarray(tr.desired_camera_rotation, dtype=float).reshape(9)
+                row[14] = tr.rotation_weight
+                used[k, i] = True
             counts: dict[str, int] = {}
             # Zero-weight points (e.g. the outgoing shot's points at the end of a blend)
             # contribute nothing: they take no slot.
             active_points = [pr for pr in step.points if pr.weight != 0.0]
             for j, pr in enumerate(active_points):
-                if j >= lay.max_points or counts.get(pr.target_id, 0) >= per_target:
+                if j >= n_points or counts.get(pr.target_id, 0) >= per_target:
                     raise ValueError(
                         f"too many image points: the problem was built for {per_target} per "
-                        f"target and {lay.max_points} in all"
+                        f"target and {n_points} in all"
                     )
                 counts[pr.target_id] = counts.get(pr.target_id, 0) + 1
-                q = lay.point(k, j)
-                p[q : q + 3] = pr.position_ned_m
-                p[q + 3 : q + 5] = pr.desired_px
-                p[q + 5] = pr.weight
-            # Unused target slots sit far away with zero weight and no distance constraint.
-            for i in range(len(step.targets), lay.max_targets):
-                t = lay.target(k, i)
-                p[t : t + 3] = x0[model.P] + np.array([1000.0, 0.0, 0.0])
-                p[t + 5 : t + 14] = np.eye(3).reshape(9)
+                row = points[k, j]
+                row[0:3] = pr.position_ned_m
+                row[3:5] = pr.desired_px
+                row[5] = pr.weight
+        # Stage k's block (k = 1..N): focus, motion, target slots, point slots (_Layout).
+        stages = p[lay.globals_size :].reshape(n, lay.stage_size)
+        stages[:, 0:_FOCUS_PARAMS] = focus
+        o = _FOCUS_PARAMS + _MOTION_PARAMS
+        stages[:, _FOCUS_PARAMS:o] = reference_velocities(reference, self.settings.dt_s)
+        stages[:, o : o + n_targets * _TARGET_PARAMS] = targets.reshape(n, -1)
+        stages[:, o + n_targets * _TARGET_PARAMS :] = points.reshape(n, -1)
         return p, used
 
     def solve(
@@ -686,6 +734,11 @@ class CineMpc:
         Never raises. On any failure the result carries a fallback plan: the rest of
         ``warm_start`` (the previous plan) from ``now_s``, then a hold.
         """
+        # The solve's time is the whole call's: the problem's parameters, bounds and
+        # guess are part of what the caller waits for (before: from the solver's start,
+        # 0.5-1.5 ms less at N = 5-20 with the numpy rollout of the guess).
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
         s = self.settings
         budget = s.time_budget_s if time_budget_s is None else time_budget_s
         x0 = np.array(state, dtype=float).reshape(-1)
@@ -742,8 +795,6 @@ class CineMpc:
         w0 = np.clip(w0, lbw, ubw)
         solver = self._solver if guess is not None else self._cold_solver
         args = {"x0": w0, "p": p, "lbx": lbw, "ubx": ubw, "lbg": lbg, "ubg": ubg}
-        t0 = time.perf_counter()
-        c0 = time.thread_time()
         sol: Any = None
         stats: SolveStats | None = None
         rti_iterations = 0
@@ -867,7 +918,10 @@ class CineMpc:
                 f"solve took {elapsed * 1e3:.1f} ms, budget {budget * 1e3:.1f} ms",
                 stats,
             )
-        terms = [float(v) for v in self._terms(w, p)]
+        if self._rti is not None:
+            terms = [float(v) for v in self._rti.terms(w, p)]
+        else:
+            terms = [float(v) for v in self._terms(w, p)]
         if not all(math.isfinite(v) for v in terms):
             return fail(FailureReason.NON_FINITE, "cost terms are not finite", stats)
         return Plan(
@@ -993,13 +1047,16 @@ class CineMpc:
         dmin = s.safety.min_target_distance_m
         out = np.full((self.horizon, s.max_targets), dmin * dmin)
         escape = self._escape_m()
+        # Where the vehicle coasts to by step k, and each slot's target there (slots
+        # without a target sit at the coasting point's own distance: never within dmin).
+        coast = x0[model.P] + np.outer(s.dt_s * np.arange(1, self.horizon + 1), x0[model.V])
+        targets = np.repeat(coast[:, None, :], s.max_targets, axis=1)
+        targets[:, :, 0] += 2.0 * dmin + 1.0
         for k, step in enumerate(reference.steps):
-            coast = x0[model.P] + (k + 1) * s.dt_s * x0[model.V]
             for i, tr in enumerate(step.targets[: s.max_targets]):
-                reach = float(np.linalg.norm(coast - tr.position_ned_m)) + escape[k]
-                if reach < dmin:
-                    out[k, i] = max(reach, 0.0) ** 2
-        return out
+                targets[k, i] = tr.position_ned_m
+        reach = np.linalg.norm(coast[:, None, :] - targets, axis=2) + escape[:, None]
+        return np.where(reach < dmin, np.maximum(reach, 0.0) ** 2, out)
 
     def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.horizon

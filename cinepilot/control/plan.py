@@ -30,6 +30,8 @@ class SolveStats:
     solver: str
     success: bool
     iterations: int
+    #: Wall time of the whole ``CineMpc.solve`` call: the problem's set-up (parameters,
+    #: bounds, guess) and every solver it ran.
     solve_time_s: float
     status: str
     #: CPU time the solving thread spent over the same interval as ``solve_time_s``

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
+import numpy.typing as npt
 
 from cinepilot.control import codegen
 from cinepilot.core import costs, model
@@ -50,6 +51,10 @@ _LEVENBERG = 1e-6
 #: "speed" mode's residuals: 1e-8 for all four p99 5.0-8.1 ms, 1e-5 3.3-3.6 ms; 1e-2 lost
 #: seq. 5 (166 px).
 _QP_COMPLEMENTARITY_MAX = 1e-7
+#: Infinite bounds become +-1e4 in the QP (no variable or step comes near): HPIPM's default
+#: 1e8 leaves a complementarity residual it never gets under.
+_QP_INF = 1e4
+_QP_ITER_MAX = 50
 
 
 @dataclass(frozen=True)
@@ -122,14 +127,21 @@ def objective_from_residuals(mpc: CineMpc, w: Any, p: Any) -> Any:
 
 
 def qp_function(mpc: CineMpc) -> ca.Function:
-    """``(w, p) -> (H, grad f, g, J_g)`` of the Gauss-Newton QP at ``w``."""
+    """``(w, p) -> (H, grad f, g, J_g)`` of the Gauss-Newton QP at ``w``, over the step
+    of every variable but x_0 and every constraint row but the initial ones (see
+    :func:`qp_rows`): x_0 is the measured state, fixed by the initial rows, and every
+    iterate already holds it (the guess and each step are rolled out from it), so its step
+    is zero. Left in, it cost HPIPM 18 more variables and 18 two-sided equality rows at the
+    first stage, each one an inequality pair for the interior point."""
     nlp = mpc._nlp
     w, p = nlp["x"], nlp["p"]
+    free = slice(model.NX, mpc._nw)
+    rows = np.flatnonzero(qp_rows(mpc)).tolist()
     r, huber = residuals(mpc, w, p)
-    jr = ca.jacobian(r, w)
+    jr = ca.jacobian(r, w[free])
     h = 2.0 * ca.mtimes(jr.T, jr)
     for e, weight, eps in huber:
-        je = ca.jacobian(e, w)
+        je = ca.jacobian(e, w[free])
         s = ca.sqrt(ca.sumsqr(e) + eps * eps)
         # Curvature of w (|e|_eps - eps) in e: w I / s, the iteratively reweighted least
         # squares majoriser, not the exact w (I/s - e e'/s^3): far from zero (|e| >> eps)
@@ -138,15 +150,15 @@ def qp_function(mpc: CineMpc) -> ca.Function:
         # image error's pseudo-Huber diverged in two steps). w I / s lies above the cost
         # along every direction, so each step descends.
         h += (weight / s) * ca.mtimes(je.T, je)
-    h += _LEVENBERG * ca.SX.eye(w.shape[0])
-    grad = ca.gradient(nlp["f"], w)
+    h += _LEVENBERG * ca.SX.eye(mpc._nw - model.NX)
+    grad = ca.gradient(nlp["f"], w)[free]
     # The cost's scale (pixels squared times weights: 1e6 and more) is not the minimiser's
     # business; normalised (gradient at most 1), HPIPM's absolute tolerances mean something.
     scale = 1.0 / ca.fmax(1.0, ca.mmax(ca.fabs(grad)))
     # HPIPM reads each stage's dynamics rows as A x_k + B u_k - x_{k+1}: ours are
     # x_{k+1} - f(x_k, u_k), so the QP sees them negated (see dynamics_sign).
-    g = nlp["g"] * ca.DM(dynamics_sign(mpc))
-    jg = ca.jacobian(g, w)
+    g = (nlp["g"] * ca.DM(dynamics_sign(mpc)))[rows]
+    jg = ca.jacobian(g, w[free])
     return ca.Function(
         "rti_qp",
         [w, p],
@@ -154,6 +166,11 @@ def qp_function(mpc: CineMpc) -> ca.Function:
         ["w", "p"],
         ["h", "grad", "g", "jg"],
     )
+
+
+def qp_rows(mpc: CineMpc) -> npt.NDArray[np.bool_]:
+    """Which rows of the NLP's constraint vector the QP holds: all but the initial ones."""
+    return np.array([kind != "initial" for kind in row_kinds(mpc)])
 
 
 def row_kinds(mpc: CineMpc) -> list[str]:
@@ -206,6 +223,53 @@ def rollout_function(mpc: CineMpc) -> ca.Function:
     return ca.Function("rti_rollout", [w], [ca.densify(ca.vertcat(*out))], ["w"], ["w_model"])
 
 
+def guess_function(mpc: CineMpc) -> ca.Function:
+    """``(x0, u, keep, box) -> w``: the model's rollout from ``x0`` under the inputs
+    ``u`` (N x NU, row-major), where ``keep[k]`` is 0 the input at step k replaced by the
+    braking input from the state reached there (``fallback.braking_input``, within the
+    acceleration box ``box``): a shifted plan and the braking after its end, in one call."""
+    s = mpc.settings
+    n = s.horizon
+    dt = s.dt_s
+    x0 = ca.SX.sym("x0", model.NX)
+    u_all = ca.SX.sym("u", n * model.NU)
+    keep = ca.SX.sym("keep", n)
+    box = ca.SX.sym("box", 3)
+    step = model.symbolic_step(dt)
+    x = x0
+    out = []
+    for k in range(n):
+        u_given = u_all[k * model.NU : (k + 1) * model.NU]
+        a = -x[model.V] / dt
+        horizontal = ca.sqrt(a[0] * a[0] + a[1] * a[1])
+        scale = ca.if_else(horizontal > box[0], box[0] / ca.fmax(horizontal, 1e-300), 1.0)
+        brake = ca.vertcat(
+            a[0] * scale,
+            a[1] * scale,
+            ca.fmin(ca.fmax(a[2], -box[2]), box[2]),
+            ca.SX.zeros(model.NU - 3),
+        )
+        u = keep[k] * u_given + (1.0 - keep[k]) * brake
+        out += [x, u]
+        x = step(x, u)
+    out.append(x)
+    return ca.Function(
+        "rti_guess",
+        [x0, u_all, keep, box],
+        [ca.densify(ca.vertcat(*out))],
+        ["x0", "u", "keep", "box"],
+        ["w"],
+    )
+
+
+def terms_function(mpc: CineMpc) -> ca.Function:
+    """``(w, p) -> terms``: the objective's four terms (dof, image, pose, regularisation)
+    of :meth:`CineMpc._build`, stacked, for the plan's cost breakdown."""
+    nlp = mpc._nlp
+    stacked = ca.densify(ca.vertcat(*mpc._terms(nlp["x"], nlp["p"])))
+    return ca.Function("rti_terms", [nlp["x"], nlp["p"]], [stacked], ["w", "p"], ["terms"])
+
+
 def constraint_function(mpc: CineMpc) -> ca.Function:
     """``(w, p) -> g``: the constraints alone, to check the iterate a step ends on."""
     nlp = mpc._nlp
@@ -225,17 +289,19 @@ class RealTimeIteration:
         fn = qp_function(mpc)
         g_fn = constraint_function(mpc)
         roll_fn = rollout_function(mpc)
+        guess_fn = guess_function(mpc)
+        terms_fn = terms_function(mpc)
+        functions = [fn, g_fn, roll_fn, guess_fn, terms_fn]
         self.library: codegen.CompiledLibrary | None = None
         if compiled:
             compiler = codegen.find_compiler()
             if compiler is not None:
-                fp = {**mpc.fingerprint(), "rti": "gauss-newton-2"}
+                fp = {**mpc.fingerprint(), "rti": "gauss-newton-4"}
 
                 def write(path: str) -> None:
                     cg = ca.CodeGenerator(Path(path).name)
-                    cg.add(fn)
-                    cg.add(g_fn)
-                    cg.add(roll_fn)
+                    for f in functions:
+                        cg.add(f)
                     cg.generate(str(Path(path).parent) + "/")
 
                 self.library = codegen.ensure_library(
@@ -247,41 +313,73 @@ class RealTimeIteration:
                     progress,
                 )
         if self.library is not None:
-            self._fn = ca.external("rti_qp", str(self.library.path))
-            self._g = ca.external("rti_g", str(self.library.path))
-            self._rollout = ca.external("rti_rollout", str(self.library.path))
-        else:
-            self._fn, self._g, self._rollout = fn, g_fn, roll_fn
+            lib = str(self.library.path)
+            fn, g_fn, roll_fn, guess_fn, terms_fn = (ca.external(f.name(), lib) for f in functions)
+        self._fn, self._g, self._rollout = fn, g_fn, roll_fn
         s = mpc.settings
         n = s.horizon
-        self._sign = dynamics_sign(mpc)
+        self._rows = qp_rows(mpc)
+        self._sign = dynamics_sign(mpc)[self._rows]
         self._lo = np.zeros(self._sign.shape)
         self._hi = np.zeros(self._sign.shape)
         h_sp = fn.sparsity_out(0)
         a_sp = fn.sparsity_out(3)
-        ng = [sum(1 for kind in stage if kind != "dynamics") for stage in stage_row_kinds(mpc)]
+        ng = [
+            sum(1 for kind in stage if kind not in ("dynamics", "initial"))
+            for stage in stage_row_kinds(mpc)
+        ]
         self._qp = ca.conic(
             "rti_hpipm",
             "hpipm",
             {"h": h_sp, "a": a_sp},
             {
                 "N": n,
-                "nx": [model.NX] * (n + 1),
+                # x_0 is not a QP variable (see qp_function).
+                "nx": [0] + [model.NX] * n,
                 "nu": [model.NU] * n + [0],
                 "ng": ng,
                 "error_on_fail": False,
-                # Infinite bounds become +-1e4 (no variable or step comes near): HPIPM's
-                # default 1e8 leaves a complementarity residual it never gets under.
-                "inf": 1e4,
+                "inf": _QP_INF,
                 # See _QP_COMPLEMENTARITY_MAX.
                 "hpipm": {
-                    "iter_max": 50,
+                    "iter_max": _QP_ITER_MAX,
                     "mode": "speed_abs",
                     "res_m_max": _QP_COMPLEMENTARITY_MAX,
                 },
             },
         )
         self._buffers = _Buffers(self._fn, self._qp, self._rollout, self._g)
+        self._guess_in = (
+            np.zeros(model.NX),
+            np.zeros(n * model.NU),
+            np.zeros(n),
+            np.zeros(3),
+        )
+        self._guess_out = np.zeros(mpc._nw)
+        self._guess = _Bound(guess_fn, list(self._guess_in), [self._guess_out])
+        self._terms_out = np.zeros(4)
+        self._terms = _Bound(terms_fn, [self._buffers.w, self._buffers.p], [self._terms_out])
+
+    def guess(
+        self, x0: FloatArray, inputs: FloatArray, keep: FloatArray, box: FloatArray
+    ) -> FloatArray:
+        """:func:`guess_function` at these arrays: the stage-ordered rollout from ``x0``
+        of ``inputs`` (N x NU) where ``keep`` is true, of braking where it is not."""
+        x_in, u_in, keep_in, box_in = self._guess_in
+        x_in[:] = x0
+        u_in[:] = inputs.reshape(-1)
+        keep_in[:] = keep
+        box_in[:] = box
+        self._guess.run()
+        return self._guess_out.copy()
+
+    def terms(self, w: FloatArray, p: FloatArray) -> FloatArray:
+        """The objective's four terms at ``(w, p)`` (see :func:`terms_function`)."""
+        b = self._buffers
+        b.w[:] = w
+        b.p[:] = p
+        self._terms.run()
+        return self._terms_out.copy()
 
     def rollout(self, w: FloatArray) -> FloatArray:
         """``w`` with its states re-simulated from its x_0 under its inputs."""
@@ -313,15 +411,18 @@ class RealTimeIteration:
         b.w[:] = w0
         b.p[:] = p
         neg = self._sign < 0
-        np.copyto(self._lo, np.where(neg, -ubg, lbg))
-        np.copyto(self._hi, np.where(neg, -lbg, ubg))
+        lbg_qp, ubg_qp = lbg[self._rows], ubg[self._rows]
+        np.copyto(self._lo, np.where(neg, -ubg_qp, lbg_qp))
+        np.copyto(self._hi, np.where(neg, -lbg_qp, ubg_qp))
+        lbw_qp, ubw_qp = lbw[model.NX :], ubw[model.NX :]
+        w_qp = b.w[model.NX :]  # a view: the variables the QP steps
         feasible = False
         for done in range(1, steps + 1):
             b.qp_data()
             np.subtract(self._lo, b.g_qp, out=b.lba)
             np.subtract(self._hi, b.g_qp, out=b.uba)
-            np.subtract(lbw, b.w, out=b.lbx)
-            np.subtract(ubw, b.w, out=b.ubx)
+            np.subtract(lbw_qp, w_qp, out=b.lbx)
+            np.subtract(ubw_qp, w_qp, out=b.ubx)
             if not (b.solve_qp() and np.all(np.isfinite(b.dw))):
                 return RtiResult(b.w.copy(), b.g_qp.copy(), done, qp_ok=False, feasible=False)
             b.roll_out()  # b.w: the model's trajectory under the stepped inputs
@@ -347,17 +448,18 @@ class _Buffers:
         self, fn: ca.Function, qp: ca.Function, rollout: ca.Function, g_fn: ca.Function
     ) -> None:
         nw = fn.sparsity_in(0).numel()
+        nq = fn.sparsity_out(1).numel()  # the QP's variables: all but x_0's
         self.w = np.zeros(nw)
         self.p = np.zeros(fn.sparsity_in(1).numel())
         self.h = np.zeros(fn.sparsity_out(0).nnz())
-        self.grad = np.zeros(nw)
+        self.grad = np.zeros(nq)
         self.g_qp = np.zeros(fn.sparsity_out(2).numel())
         self.jg = np.zeros(fn.sparsity_out(3).nnz())
         self.lba = np.zeros(self.g_qp.shape)
         self.uba = np.zeros(self.g_qp.shape)
-        self.lbx = np.zeros(nw)
-        self.ubx = np.zeros(nw)
-        self.dw = np.zeros(nw)
+        self.lbx = np.zeros(nq)
+        self.ubx = np.zeros(nq)
+        self.dw = np.zeros(nq)
         self.stepped = np.zeros(nw)
         self.g = np.zeros(g_fn.sparsity_out(0).numel())
         self._fn = _Bound(fn, [self.w, self.p], [self.h, self.grad, self.g_qp, self.jg])
@@ -380,7 +482,9 @@ class _Buffers:
         return bool(self._qp.buffer.stats().get("success", False))
 
     def roll_out(self) -> None:
-        np.add(self.w, self.dw, out=self.stepped)
+        """``w`` stepped by ``dw`` (x_0 unchanged), then rolled out from x_0."""
+        self.stepped[: model.NX] = self.w[: model.NX]
+        np.add(self.w[model.NX :], self.dw, out=self.stepped[model.NX :])
         self._roll.run()
 
     def roll_out_stepped(self) -> None:
