@@ -54,7 +54,11 @@ _QP_COMPLEMENTARITY_MAX = 1e-7
 #: Infinite bounds become +-1e4 in the QP (no variable or step comes near): HPIPM's default
 #: 1e8 leaves a complementarity residual it never gets under.
 _QP_INF = 1e4
-_QP_ITER_MAX = 50
+#: HPIPM's iteration limit. Over the bench's problems (`cinepilot bench`'s seeded and
+#: recorded ones, N = 5 and 20, 2585 QPs) every QP that converged took at most 18
+#: iterations (p99 14-15); the one that did not ran to the limit, then failed: at 50 that
+#: cost 25 ms at N = 20 before the iteration went on from braking.
+_QP_ITER_MAX = 25
 
 
 @dataclass(frozen=True)
