@@ -334,29 +334,36 @@ def test_the_buffered_iteration_takes_the_step_the_functions_compute():
     # the plain function calls give from the same iterate.
     import casadi as ca
 
+    from cinepilot.control import rti
+
     mpc = CineMpc(MpcSettings(rescue_solver=None), CAMERA)
     it = mpc._rti
     assert it is not None
     x, ref = _problem(mpc.settings)
     p, _ = mpc.parameters(x, ref, np.zeros(3))
     lbw, ubw, lbg, ubg = mpc._lbw, mpc._ubw, mpc._lbg, mpc._ubg
-    # The QP holds every row but the initial ones, and every variable but x_0.
-    rows, free = it._rows, slice(model.NX, None)
-    assert not rows[model.NX : 2 * model.NX].any() and rows.sum() == len(rows) - model.NX
-    neg = it._sign < 0
-    lbg_qp, ubg_qp = lbg[rows], ubg[rows]
-    lo, hi = np.where(neg, -ubg_qp, lbg_qp), np.where(neg, -lbg_qp, ubg_qp)
+    # The QP's rows: the dynamics (equal to zero) and the NLP's other rows but the initial
+    # ones; its variables: every input, every state but x_0 in the step's coordinates.
+    lay = it.layout
+    dyn = lay.row_source < 0
+    assert dyn.sum() == rti.NXI * mpc.horizon
+    assert len(lay.row_source) - dyn.sum() == len(lbg) - (mpc.horizon + 1) * model.NX
+    lo, hi = np.zeros(len(dyn)), np.zeros(len(dyn))
+    lo[~dyn], hi[~dyn] = lbg[lay.row_source[~dyn]], ubg[lay.row_source[~dyn]]
+    bounded = lay.w_index >= 0
     w = np.clip(mpc.initial_guess(x, None, 0.0), lbw, ubw)
     steps = []
     for _ in range(3):
         h, grad, g, jg = it._fn(w, p)
         g = np.asarray(g).ravel()
-        qp = it._qp(
-            h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=(lbw - w)[free], ubx=(ubw - w)[free]
-        )
+        lbx, ubx = np.full(len(bounded), -np.inf), np.full(len(bounded), np.inf)
+        lbx[bounded] = (lbw - w)[lay.w_index[bounded]]
+        ubx[bounded] = (ubw - w)[lay.w_index[bounded]]
+        qp = it._qp(h=h, g=grad, a=jg, lba=lo - g, uba=hi - g, lbx=lbx, ubx=ubx)
         assert it._qp.stats()["success"]
-        dw = np.concatenate([np.zeros(model.NX), np.asarray(qp["x"]).ravel()])
-        expected = np.asarray(it._rollout(w + dw)).ravel()
+        stepped = w.copy()
+        stepped[lay.input_w] += np.asarray(qp["x"]).ravel()[lay.input_qp]
+        expected = np.asarray(it._rollout(stepped)).ravel()
         got = it.iterate(w, p, lbw, ubw, lbg, ubg, steps=1, tol=1e-3).w
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         steps.append(float(np.max(np.abs(got - w))))
@@ -421,3 +428,32 @@ def test_the_compiled_guess_shifts_the_plan_and_brakes_after_it():
         expected,
         rtol=1e-9,
     )
+
+
+def test_the_qp_steps_states_in_the_tangent_and_sees_no_defect_on_a_rollout():
+    # The QP's states step in 12 coordinates (position, velocity, the rotation's tangent,
+    # lens) with no step for x_0: at an iterate rolled out from x_0 its dynamics rows are
+    # zero, and a state moved off the rollout shows as the defect of the two stages it is
+    # in (negated, HPIPM's sign: A x_k + B u_k - x_{k+1}).
+    from cinepilot.control import rti
+
+    mpc = CineMpc(MpcSettings(rescue_solver=None), CAMERA)
+    it = mpc._rti
+    assert it is not None
+    n, stride = mpc.horizon, model.NX + model.NU
+    lay = it.layout
+    assert lay.nx == (0,) + (rti.NXI,) * n and lay.nu == (model.NU,) * n + (0,)
+    assert len(lay.w_index) == it._fn.sparsity_out(1).numel() == n * (rti.NXI + model.NU)
+    x, ref = _problem(mpc.settings)
+    p, _ = mpc.parameters(x, ref, np.zeros(3))
+    w = mpc.initial_guess(x, None, 0.0)
+    dyn = lay.row_source < 0
+    g = np.asarray(it._fn(w, p)[2]).ravel()
+    assert np.max(np.abs(g[dyn])) < 1e-12
+    moved = w.copy()
+    moved[2 * stride : 2 * stride + 3] += [0.5, 0.0, 0.0]  # x_2's position
+    g_moved = np.asarray(it._fn(moved, p)[2]).ravel()[dyn].reshape(n, rti.NXI)
+    np.testing.assert_allclose(g_moved[1, 0:3], [-0.5, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(g_moved[2, 0:3], [0.5, 0.0, 0.0], atol=1e-12)
+    g_moved[1:3, 0] = 0.0
+    assert np.max(np.abs(g_moved)) < 1e-12

@@ -6,10 +6,13 @@ Each step linearises the NLP at the current iterate ``w`` and solves the structu
     min_dw  1/2 dw' H dw + grad f(w)' dw
     s.t.    lbg - g(w) <= J_g(w) dw <= ubg - g(w),   lbw - w <= dw <= ubw - w
 
-with HPIPM (a Riccati interior-point QP solver for the stage structure x0, u0, x1, ...,
-the same layout fatrop takes), then ``w += dw``. The gradient and the constraints are
-exact, so a fixed point of the iteration is a KKT point of the very NLP the full solve
-converges on; only the Hessian is approximated (generalised Gauss-Newton): every cost
+with HPIPM (a Riccati interior-point QP solver for the stage structure u0, x1, u1, ...),
+then steps the inputs by ``du`` and rolls the states out from x_0 again. The step ``dw``
+is taken in the coordinates of :func:`qp_function`: no step of x_0 (the measured state)
+and each other state's rotation turned in its tangent (3 numbers, not the 9 entries the
+NLP holds). The gradient and the constraints are exact, so a fixed point of the
+iteration is a KKT point of the very NLP the full solve converges on; only the Hessian
+is approximated (generalised Gauss-Newton): every cost
 term is written as a convex function of a residual (squares, and the pseudo-Huber
 rotation error), H = sum J_r' (d2 phi / dr2) J_r, positive semidefinite by construction
 and without the multipliers an exact Hessian would need. The constraints' curvature is
@@ -130,51 +133,172 @@ def objective_from_residuals(mpc: CineMpc, w: Any, p: Any) -> Any:
     return f
 
 
+#: A state's step in the QP: position, velocity, the rotation's tangent (R (I + [d]x), body
+#: axes) and lens, 12 numbers for the state's 18 (its rotation's 9 entries).
+NXI = 12
+#: Where a state's non-rotation step entries sit in the state vector (P, V, then LENS).
+_STATE_FLAT = (*range(0, 6), *range(15, 18))
+
+
+@dataclass(frozen=True)
+class QpLayout:
+    """The QP's variables and rows against the NLP's (see :func:`qp_function`).
+
+    Variables, stage by stage: ``u_0``, then ``(xi_k, u_k)`` for k = 1..N-1, then
+    ``xi_N``; rows, stage by stage: the dynamics in the step's coordinates (NXI, k < N),
+    the path rows (k >= 1), the acceleration rows (k < N)."""
+
+    #: Per QP variable, the NLP variable it steps (-1: a rotation tangent, no bound).
+    w_index: npt.NDArray[np.int64]
+    #: The QP's input variables and the NLP's inputs they step.
+    input_qp: npt.NDArray[np.int64]
+    input_w: npt.NDArray[np.int64]
+    #: Per QP row, the NLP row whose bounds it has (-1: a dynamics row, equal to zero).
+    row_source: npt.NDArray[np.int64]
+    nx: tuple[int, ...]
+    nu: tuple[int, ...]
+    ng: tuple[int, ...]
+
+
+def qp_layout(mpc: CineMpc) -> QpLayout:
+    n = mpc.settings.horizon
+    stride = model.NX + model.NU
+    w_index: list[int] = []
+    input_qp: list[int] = []
+    input_w: list[int] = []
+    for k in range(n + 1):
+        if k > 0:
+            flat = [k * stride + i for i in _STATE_FLAT]
+            w_index += [*flat[:6], -1, -1, -1, *flat[6:]]
+        if k < n:
+            u = [k * stride + model.NX + i for i in range(model.NU)]
+            input_qp += list(range(len(w_index), len(w_index) + model.NU))
+            input_w += u
+            w_index += u
+    row_source: list[int] = []
+    ng: list[int] = []
+    at = 0
+    for k, kinds in enumerate(stage_row_kinds(mpc)):
+        if k < n:
+            row_source += [-1] * NXI
+        rows = [at + i for i, kind in enumerate(kinds) if kind not in ("dynamics", "initial")]
+        row_source += rows
+        ng.append(len(rows))
+        at += len(kinds)
+    return QpLayout(
+        np.array(w_index),
+        np.array(input_qp),
+        np.array(input_w),
+        np.array(row_source),
+        nx=(0,) + (NXI,) * n,
+        nu=(model.NU,) * n + (0,),
+        ng=tuple(ng),
+    )
+
+
+def _stepped_state(x: Any, xi: Any) -> Any:
+    """The state ``x`` moved by the step ``xi`` (NXI): position, velocity and lens added,
+    the rotation turned by ``R (I + [d]x)`` (first order: the QP needs the derivative)."""
+    rot = model.rotation_of(x) @ (ca.SX.eye(3) + ca.skew(xi[6:9]))
+    return ca.vertcat(x[0:6] + xi[0:6], ca.reshape(rot.T, 9, 1), x[15:18] + xi[9:12])
+
+
 def qp_function(mpc: CineMpc) -> ca.Function:
-    """``(w, p) -> (H, grad f, g, J_g)`` of the Gauss-Newton QP at ``w``, over the step
-    of every variable but x_0 and every constraint row but the initial ones (see
-    :func:`qp_rows`): x_0 is the measured state, fixed by the initial rows, and every
-    iterate already holds it (the guess and each step are rolled out from it), so its step
-    is zero. Left in, it cost HPIPM 18 more variables and 18 two-sided equality rows at the
-    first stage, each one an inequality pair for the interior point."""
+    """``(w, p) -> (H, grad f, g, J_g)`` of the Gauss-Newton QP at ``w``, over the step of
+    every input and of every state but x_0 in the step's coordinates (:data:`NXI`, see
+    :class:`QpLayout`).
+
+    x_0 is the measured state, fixed by the NLP's initial rows, and every iterate holds it
+    (the guess and each step are rolled out from it), so its step is zero: left in, it cost
+    HPIPM 18 variables and 18 two-sided equality rows. The other states' rotation steps in
+    the rotation's tangent (3 numbers, not its 9 entries): the dynamics keep R on SO(3),
+    and the linearised dynamics only ever moved the 9 entries along the tangent; a Riccati
+    stage of 12 + 9 instead of 18 + 9. The dynamics rows are the defect in the same
+    coordinates, ``x_{k+1} - f(x_k, u_k)`` for position, velocity and lens and
+    ``vee(skew(F' R_{k+1})) + d_{k+1}`` for the rotation (F: f's rotation; zero at a rolled
+    out iterate), negated: HPIPM reads a stage's dynamics as ``A x_k + B u_k - x_{k+1}``.
+    Only the inputs' step is taken: the states are rolled out from x_0 again."""
+    s = mpc.settings
+    n = s.horizon
+    stride = model.NX + model.NU
     nlp = mpc._nlp
     w, p = nlp["x"], nlp["p"]
-    free = slice(model.NX, mpc._nw)
-    rows = np.flatnonzero(qp_rows(mpc)).tolist()
-    r, huber = residuals(mpc, w, p)
-    jr = ca.jacobian(r, w[free])
+    lay = qp_layout(mpc)
+    q = ca.SX.sym("q", len(lay.w_index))
+    # The NLP's variables moved by the QP's step q.
+    parts: list[Any] = [w[0 : model.NX]]
+    at = 0
+    xis: list[Any] = [None]
+    for k in range(n + 1):
+        if k > 0:
+            xi = q[at : at + NXI]
+            at += NXI
+            xis.append(xi)
+            parts.append(_stepped_state(w[k * stride : k * stride + model.NX], xi))
+        if k < n:
+            parts.append(w[k * stride + model.NX : (k + 1) * stride] + q[at : at + model.NU])
+            at += model.NU
+    w_q = ca.vertcat(*parts)
+    zero = ca.DM.zeros(q.shape[0])
+
+    def at_zero(expr: Any) -> Any:
+        return ca.substitute(expr, q, zero)
+
+    r, huber = residuals(mpc, w_q, p)
+    jr = at_zero(ca.jacobian(r, q))
     h = 2.0 * ca.mtimes(jr.T, jr)
     for e, weight, eps in huber:
-        je = ca.jacobian(e, w[free])
-        s = ca.sqrt(ca.sumsqr(e) + eps * eps)
+        e0 = at_zero(e)
+        je = at_zero(ca.jacobian(e, q))
+        norm = ca.sqrt(ca.sumsqr(e0) + eps * eps)
         # Curvature of w (|e|_eps - eps) in e: w I / s, the iteratively reweighted least
         # squares majoriser, not the exact w (I/s - e e'/s^3): far from zero (|e| >> eps)
         # the exact one is flat along e (the cost is linear there), and a Gauss-Newton step
         # along a flat direction is bounded by nothing but the other terms (measured: the
         # image error's pseudo-Huber diverged in two steps). w I / s lies above the cost
         # along every direction, so each step descends.
-        h += (weight / s) * ca.mtimes(je.T, je)
-    h += _LEVENBERG * ca.SX.eye(mpc._nw - model.NX)
-    grad = ca.gradient(nlp["f"], w)[free]
+        h += (ca.substitute(weight, q, zero) / norm) * ca.mtimes(je.T, je)
+    h += _LEVENBERG * ca.SX.eye(q.shape[0])
+    f_q = ca.Function("f", [w, p], [nlp["f"]])(w_q, p)
+    grad = at_zero(ca.gradient(f_q, q))
     # The cost's scale (pixels squared times weights: 1e6 and more) is not the minimiser's
     # business; normalised (gradient at most 1), HPIPM's absolute tolerances mean something.
     scale = 1.0 / ca.fmax(1.0, ca.mmax(ca.fabs(grad)))
-    # HPIPM reads each stage's dynamics rows as A x_k + B u_k - x_{k+1}: ours are
-    # x_{k+1} - f(x_k, u_k), so the QP sees them negated (see dynamics_sign).
-    g = (nlp["g"] * ca.DM(dynamics_sign(mpc)))[rows]
-    jg = ca.jacobian(g, w[free])
+    g_nlp = ca.Function("g", [w, p], [nlp["g"]])(w_q, p)
+    step = model.symbolic_step(s.dt_s)
+    # Stage by stage: the dynamics rows in the step's coordinates, then the NLP's path and
+    # acceleration rows of the stage.
+    ordered: list[Any] = []
+    i = 0
+    for k in range(n + 1):
+        if k < n:
+            x_k = w_q[k * stride : k * stride + model.NX]
+            u_k = w_q[k * stride + model.NX : (k + 1) * stride]
+            x_next = w[(k + 1) * stride : (k + 1) * stride + model.NX]
+            f = step(x_k, u_k)
+            xi_next = xis[k + 1]
+            turn = model.rotation_of(f).T @ model.rotation_of(x_next)
+            defect = ca.vertcat(
+                x_next[0:6] + xi_next[0:6] - f[0:6],
+                0.5 * ca.vertcat(turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0],
+                                 turn[1, 0] - turn[0, 1]) + xi_next[6:9],
+                x_next[15:18] + xi_next[9:12] - f[15:18],
+            )  # fmt: skip
+            ordered.append(-defect)
+            i += NXI
+        count = lay.ng[k]
+        ordered.append(g_nlp[[int(j) for j in lay.row_source[i : i + count]]])
+        i += count
+    g = ca.vertcat(*ordered)
+    g0 = at_zero(g)
+    jg = at_zero(ca.jacobian(g, q))
     return ca.Function(
         "rti_qp",
         [w, p],
-        [scale * h, ca.densify(scale * grad), ca.densify(g), jg],
+        [scale * h, ca.densify(scale * grad), ca.densify(g0), jg],
         ["w", "p"],
         ["h", "grad", "g", "jg"],
     )
-
-
-def qp_rows(mpc: CineMpc) -> npt.NDArray[np.bool_]:
-    """Which rows of the NLP's constraint vector the QP holds: all but the initial ones."""
-    return np.array([kind != "initial" for kind in row_kinds(mpc)])
 
 
 def row_kinds(mpc: CineMpc) -> list[str]:
@@ -201,11 +325,6 @@ def stage_row_kinds(mpc: CineMpc) -> list[list[str]]:
             kinds += acceleration
         stages.append(kinds)
     return stages
-
-
-def dynamics_sign(mpc: CineMpc) -> FloatArray:
-    """-1 on the dynamics rows of the NLP's constraint vector, +1 elsewhere."""
-    return np.array([-1.0 if k == "dynamics" else 1.0 for k in row_kinds(mpc)])
 
 
 def rollout_function(mpc: CineMpc) -> ca.Function:
@@ -300,7 +419,7 @@ class RealTimeIteration:
         if compiled:
             compiler = codegen.find_compiler()
             if compiler is not None:
-                fp = {**mpc.fingerprint(), "rti": "gauss-newton-4"}
+                fp = {**mpc.fingerprint(), "rti": "gauss-newton-5"}
 
                 def write(path: str) -> None:
                     cg = ca.CodeGenerator(Path(path).name)
@@ -322,26 +441,28 @@ class RealTimeIteration:
         self._fn, self._g, self._rollout = fn, g_fn, roll_fn
         s = mpc.settings
         n = s.horizon
-        self._rows = qp_rows(mpc)
-        self._sign = dynamics_sign(mpc)[self._rows]
-        self._lo = np.zeros(self._sign.shape)
-        self._hi = np.zeros(self._sign.shape)
+        self.layout = lay = qp_layout(mpc)
+        self._dynamics_rows = lay.row_source < 0
+        self._path_rows = np.flatnonzero(~self._dynamics_rows)
+        self._path_source = lay.row_source[self._path_rows]
+        self._rotation_step = lay.w_index < 0
+        self._bounded = np.flatnonzero(~self._rotation_step)
+        self._bounded_w = lay.w_index[self._bounded]
+        self._lo = np.zeros(len(lay.row_source))
+        self._hi = np.zeros(len(lay.row_source))
         h_sp = fn.sparsity_out(0)
         a_sp = fn.sparsity_out(3)
-        ng = [
-            sum(1 for kind in stage if kind not in ("dynamics", "initial"))
-            for stage in stage_row_kinds(mpc)
-        ]
         self._qp = ca.conic(
             "rti_hpipm",
             "hpipm",
             {"h": h_sp, "a": a_sp},
             {
                 "N": n,
-                # x_0 is not a QP variable (see qp_function).
-                "nx": [0] + [model.NX] * n,
-                "nu": [model.NU] * n + [0],
-                "ng": ng,
+                # x_0 is not a QP variable, the others step in NXI coordinates (see
+                # qp_function).
+                "nx": list(lay.nx),
+                "nu": list(lay.nu),
+                "ng": list(lay.ng),
                 "error_on_fail": False,
                 "inf": _QP_INF,
                 # See _QP_COMPLEMENTARITY_MAX.
@@ -352,7 +473,7 @@ class RealTimeIteration:
                 },
             },
         )
-        self._buffers = _Buffers(self._fn, self._qp, self._rollout, self._g)
+        self._buffers = _Buffers(self._fn, self._qp, self._rollout, self._g, lay)
         self._guess_in = (
             np.zeros(model.NX),
             np.zeros(n * model.NU),
@@ -414,19 +535,20 @@ class RealTimeIteration:
         b = self._buffers
         b.w[:] = w0
         b.p[:] = p
-        neg = self._sign < 0
-        lbg_qp, ubg_qp = lbg[self._rows], ubg[self._rows]
-        np.copyto(self._lo, np.where(neg, -ubg_qp, lbg_qp))
-        np.copyto(self._hi, np.where(neg, -lbg_qp, ubg_qp))
-        lbw_qp, ubw_qp = lbw[model.NX :], ubw[model.NX :]
-        w_qp = b.w[model.NX :]  # a view: the variables the QP steps
+        # The dynamics rows are equalities at zero; the others have the NLP's bounds.
+        self._lo[self._path_rows] = lbg[self._path_source]
+        self._hi[self._path_rows] = ubg[self._path_source]
+        lbw_qp, ubw_qp = lbw[self._bounded_w], ubw[self._bounded_w]
+        b.lbx[self._rotation_step] = -np.inf
+        b.ubx[self._rotation_step] = np.inf
         feasible = False
         for done in range(1, steps + 1):
             b.qp_data()
             np.subtract(self._lo, b.g_qp, out=b.lba)
             np.subtract(self._hi, b.g_qp, out=b.uba)
-            np.subtract(lbw_qp, w_qp, out=b.lbx)
-            np.subtract(ubw_qp, w_qp, out=b.ubx)
+            w_qp = b.w[self._bounded_w]
+            b.lbx[self._bounded] = lbw_qp - w_qp
+            b.ubx[self._bounded] = ubw_qp - w_qp
             if not (b.solve_qp() and np.all(np.isfinite(b.dw))):
                 return RtiResult(b.w.copy(), b.g_qp.copy(), done, qp_ok=False, feasible=False)
             b.roll_out()  # b.w: the model's trajectory under the stepped inputs
@@ -449,8 +571,14 @@ class _Buffers:
     against 0.71 ms through ``Function.__call__``, the same result to the last bit)."""
 
     def __init__(
-        self, fn: ca.Function, qp: ca.Function, rollout: ca.Function, g_fn: ca.Function
+        self,
+        fn: ca.Function,
+        qp: ca.Function,
+        rollout: ca.Function,
+        g_fn: ca.Function,
+        layout: QpLayout,
     ) -> None:
+        self._input_qp, self._input_w = layout.input_qp, layout.input_w
         nw = fn.sparsity_in(0).numel()
         nq = fn.sparsity_out(1).numel()  # the QP's variables: all but x_0's
         self.w = np.zeros(nw)
@@ -486,9 +614,9 @@ class _Buffers:
         return bool(self._qp.buffer.stats().get("success", False))
 
     def roll_out(self) -> None:
-        """``w`` stepped by ``dw`` (x_0 unchanged), then rolled out from x_0."""
-        self.stepped[: model.NX] = self.w[: model.NX]
-        np.add(self.w[model.NX :], self.dw, out=self.stepped[model.NX :])
+        """``w``'s inputs stepped by ``dw``'s, the states rolled out from x_0 under them."""
+        self.stepped[:] = self.w
+        self.stepped[self._input_w] += self.dw[self._input_qp]
         self._roll.run()
 
     def roll_out_stepped(self) -> None:
