@@ -739,6 +739,10 @@ class CineMpc:
         # 0.5-1.5 ms less at N = 5-20 with the numpy rollout of the guess).
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        # What warm_up() repeats: this whole call, its set-up as much as its solvers.
+        self._warm_up_call = functools.partial(
+            self.solve, state, reference, now_s, warm_start, home_ned_m, time_budget_s
+        )
         s = self.settings
         budget = s.time_budget_s if time_budget_s is None else time_budget_s
         x0 = np.array(state, dtype=float).reshape(-1)
@@ -798,8 +802,6 @@ class CineMpc:
         sol: Any = None
         stats: SolveStats | None = None
         rti_iterations = 0
-        # What warm_up() repeats: this solve's first call.
-        self._warm_up_call = functools.partial(solver, **args)
         rti = self._rti
         if rti is not None:
             # Real-time iteration (rti.py): s.rti_iterations Gauss-Newton SQP steps from the
@@ -825,9 +827,7 @@ class CineMpc:
                     settle=s.rti_iterations,
                 )
 
-            iterate = iterate_from(w0)
-            self._warm_up_call = iterate
-            it = _run_rti(iterate)
+            it = _run_rti(iterate_from(w0))
             rti_iterations = it.iterations if it is not None else 0
             if it is None or not it.feasible:
                 a_max = s.safety.plan_acceleration_box_m_s2
@@ -935,19 +935,22 @@ class CineMpc:
         )
 
     def warm_up(self) -> bool:
-        """Repeat the last solve's first call (the RTI iterations, or the full solve) and
-        discard its result: nothing this object keeps changes, the next solve is the same.
-        For a process that sleeps between ticks: after ~0.3 s idle the same solve takes
-        twice as long here (cold caches, the CPU's wake-up), so calling this just before
-        the next tick is due keeps the tick's own solve fast. False: nothing to repeat yet
-        or the call raised."""
+        """Repeat the last solve (the whole call: its parameters, bounds and guess, and
+        the solvers it ran) and discard its result: nothing this object keeps changes,
+        the next solve is the same. For a process that sleeps between ticks: after ~0.3 s
+        idle the same solve takes twice as long here (cold caches, the CPU's wake-up), so
+        calling this just before the next tick is due keeps the tick's own solve fast.
+        False: nothing to repeat yet or the call raised."""
         call = self._warm_up_call
         if call is None:
             return False
+        kept = (self._last_iterate, self._rescue_first, self._warm_up_call)
         try:
             call()
         except RuntimeError:
             return False
+        finally:
+            self._last_iterate, self._rescue_first, self._warm_up_call = kept
         return True
 
     # A state already outside a limit (the vehicle lags its setpoints: it sinks below the
