@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from cinepilot.control import codegen
-from cinepilot.control.fallback import continue_plan, hold_plan
+from cinepilot.control.fallback import continue_plan, hold_plan, shifted_inputs
 from cinepilot.control.plan import CostBreakdown, FailureReason, Plan, SolveFailure, SolveStats
 from cinepilot.control.references import HorizonReference
 from cinepilot.control.rti import RealTimeIteration, RtiResult
@@ -631,29 +631,18 @@ class CineMpc:
 
     def _rti_guess(self, x0: FloatArray, warm_start: Plan | None, now_s: float) -> FloatArray:
         """:meth:`initial_guess` through the compiled rollout (rti.guess_function): the
-        inputs ``continue_plan`` would shift out of ``warm_start`` and the braking after
-        them, rolled out from ``x0`` in one call instead of 2N numpy model steps (the
-        braking from the states of that rollout, not of the previous plan's sample)."""
+        inputs ``continue_plan`` would fly from ``warm_start`` (fallback.shifted_inputs)
+        and the braking after them, rolled out from ``x0`` in one call instead of 2N numpy
+        model steps (the braking from the states of that rollout, not of the previous
+        plan's sample). No usable plan: the zero input."""
         assert self._rti is not None
         n = self.horizon
         s = self.settings
-        dt = s.dt_s
-        inputs = np.zeros((n, model.NU))
-        keep = np.zeros(n)
         box = np.asarray(s.safety.plan_acceleration_box_m_s2, dtype=float)
-        if warm_start is not None and warm_start.dt_s == dt and now_s < warm_start.end_s:
-            prev = warm_start
-            source_end = prev.end_s if prev.kind == "mpc" else prev.source_end_s
-            if source_end is None or now_s >= source_end:
-                # continue_plan's hold: braking from the first step.
-                return self._rti.guess(x0, inputs, keep, box)
-            t = now_s + dt * np.arange(n)
-            index = np.floor((t - prev.stamp_s) / dt + 1e-9).astype(int)
-            inputs[:] = prev.inputs[np.clip(index, 0, prev.horizon - 1)]
-            keep[:] = t < prev.end_s
-        else:
-            keep[:] = 1.0  # zero input
-        return self._rti.guess(x0, inputs, keep, box)
+        if warm_start is not None and warm_start.dt_s == s.dt_s and now_s < warm_start.end_s:
+            inputs, kept = shifted_inputs(warm_start, now_s, n)
+            return self._rti.guess(x0, inputs, kept.astype(float), box)
+        return self._rti.guess(x0, np.zeros((n, model.NU)), np.ones(n), box)
 
     def parameters(
         self, x0: FloatArray, reference: HorizonReference, home_ned_m: FloatArray
@@ -1050,16 +1039,16 @@ class CineMpc:
         dmin = s.safety.min_target_distance_m
         out = np.full((self.horizon, s.max_targets), dmin * dmin)
         escape = self._escape_m()
-        # Where the vehicle coasts to by step k, and each slot's target there (slots
-        # without a target sit at the coasting point's own distance: never within dmin).
+        # Where the vehicle coasts to by step k, and each slot's target there.
         coast = x0[model.P] + np.outer(s.dt_s * np.arange(1, self.horizon + 1), x0[model.V])
-        targets = np.repeat(coast[:, None, :], s.max_targets, axis=1)
-        targets[:, :, 0] += 2.0 * dmin + 1.0
+        targets = np.zeros((self.horizon, s.max_targets, 3))
+        filled = np.zeros((self.horizon, s.max_targets), dtype=bool)
         for k, step in enumerate(reference.steps):
             for i, tr in enumerate(step.targets[: s.max_targets]):
                 targets[k, i] = tr.position_ned_m
+                filled[k, i] = True
         reach = np.linalg.norm(coast[:, None, :] - targets, axis=2) + escape[:, None]
-        return np.where(reach < dmin, np.maximum(reach, 0.0) ** 2, out)
+        return np.where(filled & (reach < dmin), np.maximum(reach, 0.0) ** 2, out)
 
     def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.horizon

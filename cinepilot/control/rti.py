@@ -301,17 +301,11 @@ def qp_function(mpc: CineMpc) -> ca.Function:
     )
 
 
-def row_kinds(mpc: CineMpc) -> list[str]:
-    """What each row of the NLP's constraint vector is: "dynamics", "initial", or the
-    path constraint's name ("distance", "speed", "geofence", "pitch", "roll",
-    "acceleration")."""
-    return [kind for stage in stage_row_kinds(mpc) for kind in stage]
-
-
 def stage_row_kinds(mpc: CineMpc) -> list[list[str]]:
-    """:func:`row_kinds` stage by stage (k = 0..N), in the order CineMpc builds them: a
-    stage's dynamics, its initial or path constraints, then its input's horizontal
-    acceleration rows ("acceleration")."""
+    """What each row of the NLP's constraint vector is, stage by stage (k = 0..N), in the
+    order CineMpc builds them: a stage's dynamics ("dynamics"), its initial rows
+    ("initial") or path constraints ("distance", "speed", "geofence", "pitch", "roll"),
+    then its input's horizontal acceleration rows ("acceleration")."""
     n = mpc.settings.horizon
     path = ["distance"] * mpc.settings.max_targets + ["speed", "geofence", "pitch", "roll"]
     acceleration = ["acceleration"] * len(model.HORIZONTAL_ACCELERATION_DIRECTIONS)
@@ -506,13 +500,6 @@ class RealTimeIteration:
         self._terms.run()
         return self._terms_out.copy()
 
-    def rollout(self, w: FloatArray) -> FloatArray:
-        """``w`` with its states re-simulated from its x_0 under its inputs."""
-        b = self._buffers
-        b.stepped[:] = w
-        b.roll_out_stepped()
-        return b.w.copy()
-
     def iterate(
         self,
         w0: FloatArray,
@@ -617,9 +604,6 @@ class _Buffers:
         """``w``'s inputs stepped by ``dw``'s, the states rolled out from x_0 under them."""
         self.stepped[:] = self.w
         self.stepped[self._input_w] += self.dw[self._input_qp]
-        self._roll.run()
-
-    def roll_out_stepped(self) -> None:
         self._roll.run()
 
     def constraints(self) -> None:
