@@ -32,6 +32,14 @@ def test_sim_flies_the_shot(sim_flights, backend, autopilot):
     assert 0.0 < summary["solve_cpu_p99_ms"] <= summary["solve_p99_ms"] + 1.0
     seq2 = summary["sequences"]["seq2_high_angle"]
     assert seq2["focus_near_rmse_m"] < 1.0
-    channels = {c for c, _, _ in read_flight(summary["flight_log"])}
+    messages = list(read_flight(summary["flight_log"]))
+    channels = {c for c, _, _ in messages}
+    # What each tick waited for holds its solve (the solver process's own interval).
+    timed = [
+        p for c, _, p in messages
+        if c == "/plan" and p.get("solve_time_s") is not None and "solve_wait_s" in p
+    ]  # fmt: skip
+    assert timed and all(p["solve_wait_s"] >= p["solve_time_s"] for p in timed)
+    assert summary["solve_wait_p99_ms"] > 0.0
     assert {"/vehicle/state", "/plan", "/commands/setpoint", "/commands/gimbal",
             "/commands/lens", "/inputs/lens", "/status", "/events"} <= channels  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 
 import numpy as np
 
@@ -56,3 +57,57 @@ def test_solver_process_plans_like_the_solver_and_survives_its_death():
         assert not sp.alive
 
     asyncio.run(body())
+
+
+def test_the_warm_up_is_timed_to_end_as_the_next_request_comes():
+    from cinepilot.control.solver_process import (
+        WARM_UP_MARGIN_S,
+        WARM_UP_MAX_S,
+        WarmUpSchedule,
+    )
+
+    s = WarmUpSchedule(dt_s=0.3)
+    assert s.wait_s(0.0) is None  # nothing to repeat before the first request
+    s.request(at=10.0, solve_s=0.004)
+    # The first lead is the last solve's time: the warm-up repeats that solve.
+    assert math.isclose(s.lead_s, 0.004 + WARM_UP_MARGIN_S)
+    start = s.wait_s(10.004)
+    assert start is not None and math.isclose(10.004 + start, 10.3 - 0.004 - WARM_UP_MARGIN_S)
+    # Then the warm-ups' own times, smoothed: one slow warm-up moves the lead only part way.
+    s.warmed_up(0.003, request_waiting=False)
+    assert math.isclose(s.lead_s, 0.003 + WARM_UP_MARGIN_S)
+    s.warmed_up(0.013, request_waiting=False)
+    assert 0.003 + WARM_UP_MARGIN_S < s.lead_s < 0.013 + WARM_UP_MARGIN_S
+    # However slow they were, the lead stays bounded (a request never waits long).
+    for _ in range(20):
+        s.warmed_up(1.0, request_waiting=False)
+    assert math.isclose(s.lead_s, WARM_UP_MAX_S + WARM_UP_MARGIN_S)
+    # No warm-up after a long solve: repeating it would delay the request it is for.
+    s.request(at=10.3, solve_s=WARM_UP_MAX_S * 2)
+    assert s.wait_s(10.35) is None
+    s.request(at=10.6, solve_s=0.004)
+    assert s.wait_s(10.61) is not None
+
+
+def test_a_request_that_came_during_the_warm_up_keeps_the_tick_phase():
+    from cinepilot.control.solver_process import WarmUpSchedule
+
+    s = WarmUpSchedule(dt_s=0.3)
+    s.request(at=10.0, solve_s=0.004)
+    s.warmed_up(0.006, request_waiting=True)  # the request came early, and waited
+    # Read only when the warm-up ended (10.301), it was due at 10.3: the next at 10.6.
+    s.request(at=10.301, solve_s=0.004)
+    start = s.wait_s(10.31)
+    assert start is not None and math.isclose(10.31 + start, 10.6 - s.lead_s)
+    # The phase is the earliest of the recent arrivals on the tick grid: a request that
+    # came late (its snapshot and reference took longer) leaves it where it was, one that
+    # came earlier moves it there.
+    s.request(at=10.65, solve_s=0.004)
+    start = s.wait_s(10.66)
+    assert start is not None and math.isclose(10.66 + start, 10.9 - s.lead_s)
+    s.request(at=10.895, solve_s=0.004)
+    start = s.wait_s(10.9)
+    assert start is not None and math.isclose(10.9 + start, 11.195 - s.lead_s)
+    # No request at 11.195 (nothing to solve on the ground): no warm-up until one comes.
+    start = s.wait_s(11.3)
+    assert start is not None and start < 0.0

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import multiprocessing.connection
 import signal
 import socket
@@ -43,8 +44,84 @@ from cinepilot.core import model
 from cinepilot.core.camera import CameraModel
 from cinepilot.core.geometry import FloatArray
 
-#: How long before the next tick is due the idle child warms its solver up, seconds.
-WARM_UP_LEAD_S = 0.03
+#: Slack between the end of the idle child's warm-up and the request it expects, seconds.
+WARM_UP_MARGIN_S = 0.002
+#: No warm-up after a solve longer than this, and no lead longer than this plus the
+#: margin, seconds: a long cold solve repeated would delay the very request it is for.
+WARM_UP_MAX_S = 0.015
+
+
+class WarmUpSchedule:
+    """When the idle child repeats its last solve (:meth:`CineMpc.warm_up`) so that it
+    ends just as the next request comes.
+
+    Requests come one tick (``dt_s``) apart. After any pause on this host, even 10 ms
+    asleep or 50 ms of other work, a solve takes about twice its back-to-back time, and a
+    warm-up helps only if nothing comes between it and the solve: measured on a mock
+    flight's 140 recorded problems, interleaved in one process (p50 / p99 ms), back to
+    back 2.43 / 3.29, after 0.3 s asleep 3.31 / 4.73, a warm-up ending 30 ms before the
+    request 3.19 / 4.05, one ending 2 ms before 2.62 / 3.54. So the warm-up starts its own
+    expected duration (the last warm-ups', smoothed) plus :data:`WARM_UP_MARGIN_S` before
+    the next request can come: the daemon ticks on a fixed grid and sends each request
+    after its snapshot and reference (a few ms, not always the same), so the earliest of
+    the last :data:`PHASE_TICKS` arrivals, carried forward by whole ticks, is the grid's
+    phase (due at the last arrival plus a tick, 39 of a mock flight's 94 requests came
+    during the warm-up; due at the grid's phase, 15 of 92). A request that comes during
+    it waits for it (at most its duration, a few ms; the daemon logs what each tick
+    waited as ``/plan`` ``solve_wait_s``).
+
+    Pure bookkeeping on the times it is given (no clock of its own)."""
+
+    #: Weight of the newest warm-up in the expected duration.
+    SMOOTHING = 0.3
+    #: Arrivals the tick's phase is taken from.
+    PHASE_TICKS = 8
+
+    def __init__(self, dt_s: float) -> None:
+        self.dt_s = dt_s
+        self._arrivals: deque[float] = deque(maxlen=self.PHASE_TICKS)
+        self._last_solve_s = 0.0
+        self._expected_s: float | None = None
+        self._waiting = False
+
+    def request(self, at: float, solve_s: float) -> None:
+        """A request was read at ``at`` and its solve took ``solve_s``. One that was read
+        only after a warm-up came no later than it was due, and is taken as due (read
+        late, it would put the tick's phase late by as much)."""
+        if self._waiting and self._arrivals:
+            at = min(at, self.next_due())
+        self._waiting = False
+        self._arrivals.append(at)
+        self._last_solve_s = solve_s
+
+    def next_due(self) -> float:
+        """When the next request can come: the earliest recent arrival on the tick grid."""
+        last = self._arrivals[-1]
+        return min(
+            a + (math.floor((last - a) / self.dt_s + 0.5) + 1) * self.dt_s for a in self._arrivals
+        )
+
+    @property
+    def lead_s(self) -> float:
+        """How long before the next request is due the warm-up starts."""
+        expected = self._last_solve_s if self._expected_s is None else self._expected_s
+        return min(expected, WARM_UP_MAX_S) + WARM_UP_MARGIN_S
+
+    def wait_s(self, now: float) -> float | None:
+        """Seconds from ``now`` until the warm-up should start (<= 0: it is late, skip
+        it), None: there is none to wait for (no request yet, or the last solve too
+        long to repeat)."""
+        if not self._arrivals or self._last_solve_s > WARM_UP_MAX_S:
+            return None
+        return self.next_due() - self.lead_s - now
+
+    def warmed_up(self, took_s: float, request_waiting: bool) -> None:
+        """A warm-up took ``took_s``; ``request_waiting``: a request came during it."""
+        self._waiting = request_waiting
+        if self._expected_s is None:
+            self._expected_s = took_s
+        else:
+            self._expected_s += self.SMOOTHING * (took_s - self._expected_s)
 
 
 class SolverProcessError(RuntimeError):
@@ -93,30 +170,27 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
     from cinepilot.control.problems import ProblemRecorder
 
     recorder = ProblemRecorder.from_environment(spec.settings)
-    last_request: float | None = None
-    last_solve_s = 0.0
+    schedule = WarmUpSchedule(spec.settings.dt_s)
     while True:
-        if last_request is not None:
-            # Idle until just before the next tick is due, then repeat the last solve
-            # (CineMpc.warm_up): measured on the daemon's own problems, a solve after
-            # 0.28 s of sleep takes p50 6.5 / p99 11.8 ms, with this 5.0 / 7.9 ms, back
-            # to back 3.5 / 4.9 ms. A request that comes early is served at once.
-            wait = last_request + spec.settings.dt_s - WARM_UP_LEAD_S - time.monotonic()
+        # Idle until the warm-up is due (WarmUpSchedule), repeat the last solve, then wait
+        # for the request. A request that comes early is served at once.
+        wait = schedule.wait_s(time.monotonic())
+        if wait is not None:
             try:
                 due = wait <= 0.0 or conn.poll(wait)
+                if not due:
+                    t = time.monotonic()
+                    mpc.warm_up()
+                    schedule.warmed_up(time.monotonic() - t, conn.poll(0.0))
             except (EOFError, OSError):
                 return
-            # Only a call that ends well before the tick (a long cold solve repeated
-            # would delay the very solve it warms up for).
-            if not due and last_solve_s < 0.5 * WARM_UP_LEAD_S:
-                mpc.warm_up()
         try:
             req = conn.recv()
         except (EOFError, OSError):
             return
         if req is None:
             return
-        last_request = time.monotonic()
+        arrived = time.monotonic()
         result = mpc.solve(
             req.state,
             req.reference,
@@ -125,7 +199,7 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
             home_ned_m=req.home_ned_m,
             time_budget_s=req.time_budget_s,
         )
-        last_solve_s = time.monotonic() - last_request
+        schedule.request(arrived, time.monotonic() - arrived)
         try:
             conn.send(result)
         except (BrokenPipeError, OSError):

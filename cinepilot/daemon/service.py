@@ -561,7 +561,10 @@ class Daemon:
             self._reject("reference")
             self.event("reference", str(exc)[:200])
             return
+        asked = time.perf_counter()
         result = await mpc.solve(x, ref, t, plan)
+        # What the tick waited for: the solve, the pipe and any warm-up it came during.
+        waited_s = time.perf_counter() - asked
         self.last_mpc_tick_s = self.now()
         self.last_plan_result = result
         if result.stats is not None:
@@ -575,9 +578,9 @@ class Daemon:
                                 "total": c.total})  # fmt: skip
         # The plan takes effect now, when its solve finished (stamped with the snapshot).
         new_plan = self.controller.adopt(result, self.now(), ref)
-        self._log_plan(new_plan, result)
+        self._log_plan(new_plan, result, waited_s)
 
-    def _log_plan(self, plan: Plan, result: Plan | SolveFailure) -> None:
+    def _log_plan(self, plan: Plan, result: Plan | SolveFailure, waited_s: float) -> None:
         rpy = [list(camera_rpy(s[model.ROT].reshape(3, 3))) for s in plan.states]
         body = {
             "stamp_s": plan.stamp_s, "dt_s": plan.dt_s, "kind": plan.kind,
@@ -589,6 +592,7 @@ class Daemon:
             "f_number": plan.states[:, model.APERTURE].tolist(),
             "solve_time_s": result.stats.solve_time_s if result.stats else None,
             "solve_cpu_s": result.stats.cpu_time_s if result.stats else None,
+            "solve_wait_s": waited_s,
             "success": not isinstance(result, SolveFailure),
         }  # fmt: skip
         self.log(ch.PLAN, body)

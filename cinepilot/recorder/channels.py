@@ -137,6 +137,10 @@ def _schemas() -> dict[str, JsonSchema]:
                 "f_number": _series(_NUMBER, "f-number [1]"),
                 "solve_time_s": _num("solver wall time [s]"),
                 "solve_cpu_s": _num("solver thread CPU time over the same interval [s]"),
+                "solve_wait_s": _num(
+                    "what the MPC tick waited for the solve: the solve, the pipe to the "
+                    "solver process and a warm-up it came during [s]"
+                ),
                 "success": _BOOL,
             },
             ["stamp_s", "dt_s", "kind", "position_ned_m"],

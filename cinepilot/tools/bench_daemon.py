@@ -256,6 +256,9 @@ def analyse(
     solve_cpu_ms = [
         float(p["solve_cpu_s"]) * 1e3 for p in solves if p.get("solve_cpu_s") is not None
     ]
+    solve_wait_ms = [
+        float(p["solve_wait_s"]) * 1e3 for p in solves if p.get("solve_wait_s") is not None
+    ]
     cpu_all = cpu_percents(samples, clk_tck)
     cpu = [c for t, c in cpu_all if _inside(t, intervals)]
     rss = [kb for s in samples for kb in (s.rss_kb, s.hwm_kb) if kb is not None]
@@ -272,6 +275,7 @@ def analyse(
         "solve_p50_ms": _pct(solve_ms, 50),
         "solve_p99_ms": _pct(solve_ms, 99),
         "solve_cpu_p99_ms": _pct(solve_cpu_ms, 99),
+        "solve_wait_p99_ms": _pct(solve_wait_ms, 99),
         "cpu_percent_mean": round(sum(cpu) / len(cpu), 2) if cpu else None,
         "cpu_percent_p95": _pct(cpu, 95),
         "rss_peak_mb": None if rss_peak is None else round(rss_peak, 1),
@@ -476,6 +480,7 @@ def run_daemon_bench(args: argparse.Namespace) -> int:
         ("daemon solve p50", "solve_p50_ms", "ms", ""),
         ("daemon solve p99", "solve_p99_ms", "ms", ""),
         ("  its CPU time p99", "solve_cpu_p99_ms", "ms", ""),
+        ("  the tick's wait p99", "solve_wait_p99_ms", "ms", ""),
         ("  / the bench's p99", "solve_p99_vs_bench", "x", f"<= {TARGET_SOLVE_VS_BENCH:g}"),
         ("daemon CPU mean (engaged)", "cpu_percent_mean", "% core", f"< {TARGET_CPU_PERCENT:g} %"),
         ("daemon CPU p95 (engaged)", "cpu_percent_p95", "% core", ""),

@@ -325,6 +325,8 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
     # The solver's own CPU time (SolveStats.cpu_time_s): wall above it is time the solver
     # process waited for a CPU while another process ran.
     cpu_ms = [p["solve_cpu_s"] * 1e3 for p in flown if p.get("solve_cpu_s") is not None]
+    # What the tick waited for: the solve, the pipe, a warm-up the request came during.
+    wait_ms = [p["solve_wait_s"] * 1e3 for p in flown if p.get("solve_wait_s") is not None]
     scene = Scene(scenario="park", seed=seed)
     scene.set_action(action_s)
     dmin = float("inf")
@@ -365,6 +367,7 @@ def summarise(out: Path, config: Any, seed: int, faults: list[tuple[str, float]]
         "solve_p99_ms": round(float(np.percentile(solve_ms, 99)), 2) if solve_ms else None,
         "solve_p50_ms": round(float(np.percentile(solve_ms, 50)), 2) if solve_ms else None,
         "solve_cpu_p99_ms": round(float(np.percentile(cpu_ms, 99)), 2) if cpu_ms else None,
+        "solve_wait_p99_ms": round(float(np.percentile(wait_ms, 99)), 2) if wait_ms else None,
         "solve_failures": sum(1 for p in plans if not p.get("success", True)),
         "min_target_distance_m": round(dmin, 3) if np.isfinite(dmin) else None,
         # The daemon's clock: seconds from the run's start (the firmware's boot) to engaged.
