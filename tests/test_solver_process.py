@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
 
 import numpy as np
 
@@ -24,10 +25,15 @@ def test_solver_process_plans_like_the_solver_and_survives_its_death():
 
     async def body() -> None:
         lines: list[str] = []
-        sp = SolverProcess(settings, CAMERA, progress=lines.append)
+        # The child takes the priority it is given (a lower one: always permitted).
+        mine = os.getpriority(os.PRIO_PROCESS, 0)
+        sp = SolverProcess(settings, CAMERA, progress=lines.append, nice=mine + 1)
         await asyncio.get_running_loop().run_in_executor(None, sp.start)
         try:
             assert sp.code_status.startswith("compiled")
+            assert sp.priority == f"nice {mine + 1}"
+            assert sp._proc is not None
+            assert os.getpriority(os.PRIO_PROCESS, sp._proc.pid) == mine + 1
             plan_a = plan_b = None
             for pr in problems:
                 a = await sp.solve(pr.state, pr.reference, pr.now_s, plan_a)
@@ -111,3 +117,44 @@ def test_a_request_that_came_during_the_warm_up_keeps_the_tick_phase():
     # No request at 11.195 (nothing to solve on the ground): no warm-up until one comes.
     start = s.wait_s(11.3)
     assert start is not None and start < 0.0
+
+
+def _in_child(code: str) -> str:
+    """``code`` run in a fresh interpreter (a priority set here would stay on pytest)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    return done.stdout.strip()
+
+
+def test_the_solver_process_takes_the_priority_it_is_given():
+    out = _in_child(
+        "import os\n"
+        "from cinepilot.control.solver_process import set_priority\n"
+        "start = os.getpriority(os.PRIO_PROCESS, 0)\n"
+        "print(set_priority(None), '|', set_priority(start), '|', set_priority(start + 3),"
+        " '|', os.getpriority(os.PRIO_PROCESS, 0) - start)\n"
+    )
+    kept, same, lowered, moved = (part.strip() for part in out.split("|"))
+    assert kept == same and kept.startswith("nice ")
+    # A higher nice value (a lower priority) is always permitted.
+    assert lowered == f"nice {int(kept.split()[1]) + 3}" and moved == "3"
+
+
+def test_a_priority_that_is_not_permitted_is_said_and_the_process_keeps_its_own():
+    # Without CAP_SYS_NICE (root gives it up by becoming nobody) and RLIMIT_NICE at 0, a
+    # process cannot lower its nice value.
+    out = _in_child(
+        "import os, resource\n"
+        "from cinepilot.control.solver_process import set_priority\n"
+        "resource.setrlimit(resource.RLIMIT_NICE, (0, 0))\n"
+        "if os.geteuid() == 0:\n"
+        "    os.setuid(65534)\n"
+        "start = os.getpriority(os.PRIO_PROCESS, 0)\n"
+        "print(set_priority(start - 5), '|', os.getpriority(os.PRIO_PROCESS, 0) - start)\n"
+    )
+    said, moved = (part.strip() for part in out.split("|"))
+    assert "refused" in said and "CAP_SYS_NICE" in said and moved == "0"

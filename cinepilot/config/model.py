@@ -418,6 +418,12 @@ class MpcConfig(Section):
     accept run-time scripts that frame more points."""
     regularisation: RegularisationConfig = Field(default_factory=RegularisationConfig)
     """Input and roll penalties."""
+    solver_nice: StrictInt = Field(default=-5, ge=-20, le=19)
+    """Scheduling priority (nice value) of the solver process: -5 (default) runs a solve
+    ahead of the rest of the companion computer (perception, a simulated autopilot) when
+    both want the CPU; 0: as everything else. A value below the inherited one needs
+    CAP_SYS_NICE or RLIMIT_NICE (the systemd unit starts the service at Nice=-5); where
+    it is not permitted the solver keeps its inherited priority and says so once."""
 
     @field_validator("time_budget_s")
     @classmethod

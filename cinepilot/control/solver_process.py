@@ -23,6 +23,7 @@ import asyncio
 import contextlib
 import math
 import multiprocessing.connection
+import os
 import signal
 import socket
 import subprocess
@@ -134,6 +135,34 @@ class _Spec:
     camera: CameraModel
     pinned_lens: Any  # PinnedLens | None (kept Any: the child imports mpc, not the parent)
     cache_dir: Path | None
+    #: The child's nice value (None: the inherited one), see :func:`set_priority`.
+    nice: int | None = None
+
+
+def set_priority(nice: int | None) -> str:
+    """Give this process the nice value ``nice`` (None: keep the inherited one); what
+    it runs at, said in words. A lower value than the inherited one needs CAP_SYS_NICE or
+    RLIMIT_NICE: where it is refused the process keeps its priority and the words say so.
+
+    Why: where the CPU is contended the solve's tail is its wait for a CPU, not its
+    work. The daemon's recorded problems at its pace, beside two busy processes on this
+    2-core machine: at nice 0 p50 2.7-3.1 / p99 8.9 ms, at -5 1.7-1.8 / 4.0-5.0 ms.
+    bench --daemon on PX4 SITL (the firmware and SIH take a core), two pairs of runs: at
+    nice 0 solve p99 6.8 and 4.0 ms wall for 4.0 and 3.4 ms of CPU time, at -5 4.1 and
+    4.6 ms for 3.6 and 3.5 (the second pair barely contended), setpoint jitter p99 the
+    same (3.2-4.1 ms); SCHED_FIFO, tried, made it 9.0 ms: the solver then preempted the
+    daemon's own stream."""
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice is None or nice == before:
+        return f"nice {before}"
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as exc:
+        return (
+            f"nice {before}: nice {nice} refused ({exc.strerror}; it needs CAP_SYS_NICE or "
+            "RLIMIT_NICE, e.g. the unit's Nice=)"
+        )
+    return f"nice {os.getpriority(os.PRIO_PROCESS, 0)}"
 
 
 @dataclass(frozen=True)
@@ -154,6 +183,7 @@ def _child(conn: multiprocessing.connection.Connection, spec: _Spec) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     from cinepilot.control.mpc import CineMpc
 
+    conn.send(("priority", set_priority(spec.nice)))
     try:
         mpc = CineMpc(
             spec.settings,
@@ -221,17 +251,20 @@ class SolverProcess:
         pinned_lens: Any = None,
         cache_dir: Path | None = None,
         progress: Callable[[str], object] | None = None,
+        nice: int | None = None,
     ) -> None:
         #: Settings of the problem; ``time_budget_s`` is read at every solve (it may be
         #: changed at run time), the rest were fixed when the child built the problem.
         self.settings = settings
-        self._spec = _Spec(settings, camera, pinned_lens, cache_dir)
+        self._spec = _Spec(settings, camera, pinned_lens, cache_dir, nice)
         self._progress = progress
         self._proc: subprocess.Popen[bytes] | None = None
         self._conn: multiprocessing.connection.Connection | None = None
         self._busy = False
         self._restart: asyncio.Task[None] | None = None
         self.code_status = "not started"
+        #: What the child runs at (set_priority's words), once started.
+        self.priority = "not started"
         self.restarts = 0
         #: Request -> reply times of the last solves, seconds (the solve plus the pipe).
         self.round_trip_s: deque[float] = deque(maxlen=500)
@@ -270,6 +303,8 @@ class SolverProcess:
             if kind == "progress":
                 if self._progress is not None:
                     self._progress(text)
+            elif kind == "priority":
+                self.priority = text
             elif kind == "ready":
                 self.code_status = text
                 break

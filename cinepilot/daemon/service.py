@@ -265,14 +265,23 @@ class Daemon:
             self.notifier.notify("EXTEND_TIMEOUT_USEC=900000000", f"STATUS=solver: {line}")
             loop.call_soon_threadsafe(self.event, "solver", line)
 
-        mpc = SolverProcess(self.mpc_settings, self.camera, pinned_lens=pinned, progress=progress)
+        mpc = SolverProcess(
+            self.mpc_settings,
+            self.camera,
+            pinned_lens=pinned,
+            progress=progress,
+            nice=self.config.mpc.solver_nice,
+        )
         t0 = time.perf_counter()
         try:
             await loop.run_in_executor(self._executor, mpc.start)
         except SolverProcessError as exc:
             raise DaemonError(str(exc)) from exc
         self.mpc = mpc
-        self.event("solver", f"ready in {time.perf_counter() - t0:.1f} s: {mpc.code_status}")
+        self.event(
+            "solver",
+            f"ready in {time.perf_counter() - t0:.1f} s: {mpc.code_status}; {mpc.priority}",
+        )
         v = self.config.vehicle
         if v.backend == "mavsdk":
             connection = v.mavsdk_address()
