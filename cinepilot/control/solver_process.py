@@ -266,8 +266,6 @@ class SolverProcess:
         #: What the child runs at (set_priority's words), once started.
         self.priority = "not started"
         self.restarts = 0
-        #: Request -> reply times of the last solves, seconds (the solve plus the pipe).
-        self.round_trip_s: deque[float] = deque(maxlen=500)
 
     @property
     def horizon(self) -> int:
@@ -396,7 +394,6 @@ class SolverProcess:
                 reply.set_exception(exc)
 
         self._busy = True
-        t0 = time.perf_counter()
         try:
             conn.send(request)
             loop.add_reader(conn.fileno(), readable)
@@ -408,7 +405,6 @@ class SolverProcess:
             with contextlib.suppress(ValueError, OSError):
                 loop.remove_reader(conn.fileno())
             self._busy = False
-        self.round_trip_s.append(time.perf_counter() - t0)
         if not isinstance(result, (Plan, SolveFailure)):
             return self._failure(state, now_s, warm_start, f"unexpected reply {type(result)}")
         return result
