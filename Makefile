@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SRC := $(wildcard cinepilot sitl)
 
-.PHONY: test lint typecheck unit sim bench evaluate clean
+.PHONY: test lint typecheck pytest unit sim bench evaluate clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,10 +20,14 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy $(SRC)
 
-unit: $(STAMP)
+pytest: $(STAMP)
 	$(BIN)/pytest -q
 
-test: lint typecheck unit
+# The fast layer only (tests/conftest.py LAYERS): about a minute.
+unit: $(STAMP)
+	$(BIN)/pytest -q -m unit
+
+test: lint typecheck pytest
 
 sim: $(STAMP)
 	$(BIN)/cinepilot sim

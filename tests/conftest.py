@@ -53,6 +53,54 @@ def pytest_configure(config: pytest.Config) -> None:
         )
 
 
+#: The test layers (``pytest -m unit`` runs the fast one; ``make test`` runs them all).
+#: unit: pure functions, models and parsers in one process, no sockets, no compiled solver.
+#: integration: real sockets, subprocesses, Zenoh sessions, compiled solver code.
+#: system: whole flights (the mock or the firmware), the browser, the offline evaluation.
+#: Every test module is named here once: a new module must choose its layer.
+LAYERS: dict[str, str] = {
+    **dict.fromkeys(
+        ("test_commands_safety", "test_config", "test_console_view", "test_costs",
+         "test_estimation", "test_fuzz_config", "test_fuzz_inputs", "test_geodesy",
+         "test_geometry", "test_lens_sim", "test_motion", "test_optics", "test_presets",
+         "test_renderer", "test_scene", "test_shots", "test_tracks"),
+        "unit",
+    ),
+    **dict.fromkeys(
+        ("test_closed_loop", "test_console_api", "test_console_listen", "test_console_secure",
+         "test_daemon_bus", "test_daemon_faults", "test_foxglove", "test_mpc",
+         "test_offline_loop", "test_readiness", "test_recorder", "test_sdnotify",
+         "test_signing_e2e", "test_sitl_mavsdk", "test_sitl_vehicle", "test_solver_code",
+         "test_solver_process", "test_systemd_unit", "test_terminal", "test_vehicle_link",
+         "test_vehicle_link_mavsdk", "test_zenoh_nodes", "test_zenoh_security"),
+        "integration",
+    ),
+    **dict.fromkeys(
+        ("test_bench_daemon", "test_chaos", "test_console_browser", "test_console_sim",
+         "test_crash_restart", "test_evaluate", "test_firmware", "test_report",
+         "test_sim_e2e", "test_sitl_run"),
+        "system",
+    ),
+}  # fmt: skip
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test with its module's layer; a module with no layer is an error."""
+    unlayered: set[str] = set()
+    for item in items:
+        module = item.path.stem
+        layer = LAYERS.get(module)
+        if layer is None:
+            unlayered.add(module)
+            continue
+        item.add_marker(getattr(pytest.mark, layer))
+    if unlayered:
+        raise pytest.UsageError(
+            "tests/conftest.py LAYERS names no layer (unit, integration or system) for: "
+            + ", ".join(sorted(unlayered))
+        )
+
+
 def pytest_unconfigure(config: pytest.Config) -> None:
     global _SESSION_CACHE, _PREFETCH
     if _PREFETCH is not None:
