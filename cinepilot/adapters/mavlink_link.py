@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import functools
 import math
-import struct
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
@@ -23,48 +22,46 @@ from typing import Any, ClassVar
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from cinepilot.adapters.vehicle import (
-    ARDUPILOT_GUIDED_MODE,
-    ARDUPILOT_LAND_MODE,
+from cinepilot.adapters.autopilot import profile_for_heartbeat
+from cinepilot.adapters.autopilot.profile import REPORT_FRAME_SETTINGS
+from cinepilot.adapters.checks import (
+    check_gimbal_command,
+    check_lens,
+    check_setpoint,
+    require_finite,
+)
+from cinepilot.adapters.errors import (
+    CommandParamsError,
+    CommandTimeoutError,
+    LinkClosedError,
+)
+from cinepilot.adapters.gimbal_frames import (
+    GimbalReportFrame,
+    euler_from_quaternion,
+    gimbal_angle_target,
+    gimbal_attitude_from_status,
+    quaternion_from_euler,
+)
+from cinepilot.adapters.link import Clock, VehicleLink
+from cinepilot.adapters.readiness import is_prearm_text
+from cinepilot.adapters.settings import LinkSettings, load_signing_key
+from cinepilot.adapters.telemetry import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_IN_PROGRESS,
-    PX4_MAIN_AUTO,
-    PX4_MAIN_OFFBOARD,
-    PX4_SUB_AUTO_LAND,
     AttitudeEuler,
-    AutopilotFlavour,
     CameraInformation,
     CameraResult,
     CameraSettings,
-    Clock,
-    CommandParamsError,
     CommandResult,
-    CommandTimeoutError,
     EkfStatus,
     GeoPoint,
     GimbalManagerInformation,
     GimbalManagerStatus,
-    GimbalReportFrame,
     GlobalPosition,
     HeardComponent,
     LandedState,
-    LinkClosedError,
-    LinkSettings,
     LocalPositionNed,
-    MissingTelemetryError,
     SysStatus,
-    VehicleLink,
-    check_gimbal_command,
-    check_lens,
-    check_setpoint,
-    decode_flight_mode,
-    euler_from_quaternion,
-    gimbal_angle_target,
-    gimbal_attitude_from_status,
-    is_prearm_text,
-    load_signing_key,
-    quaternion_from_euler,
-    require_finite,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
@@ -75,11 +72,6 @@ _SETPOINT_MASK = mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 _GIMBAL_EARTH_YAW = mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK | mav.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
 # Unsigned messages accepted even with signing required: radios cannot sign their status.
 _UNSIGNED_ALWAYS_OK = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS})
-
-
-_FIXED_FRAMES = {"protocol": GimbalReportFrame.PROTOCOL, "body": GimbalReportFrame.BODY}
-# Integer MAV_PARAM_TYPEs (PX4 sends their bytes in the float field).
-_INT_PARAM_TYPES = frozenset({1, 2, 3, 4, 5, 6})
 
 
 def command_name(command_id: int) -> str:
@@ -119,7 +111,7 @@ class MavlinkLink(VehicleLink):
         self._heard: dict[tuple[int, int], HeardComponent] = {}
         self._param_waiters: dict[str, asyncio.Future[float]] = {}
         # How the gimbal's attitude reports are to be read; None until resolved.
-        self._gimbal_frame: GimbalReportFrame | None = _FIXED_FRAMES.get(
+        self._gimbal_frame: GimbalReportFrame | None = REPORT_FRAME_SETTINGS.get(
             settings.gimbal_report_frame
         )
         self._gimbal_frame_task: asyncio.Task[None] | None = None
@@ -258,16 +250,13 @@ class MavlinkLink(VehicleLink):
             self._set(components=self._t.components | {comp})
         if comp != self.settings.target_component or msg.type == mav.MAV_TYPE_GCS:
             return
-        autopilot = {
-            mav.MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotFlavour.ARDUPILOT,
-            mav.MAV_AUTOPILOT_PX4: AutopilotFlavour.PX4,
-        }.get(msg.autopilot, self.settings.autopilot)
+        profile = profile_for_heartbeat(int(msg.autopilot)) or self.settings.profile
         custom = int(msg.custom_mode)
         self._set(
             heartbeat_s=now,
-            autopilot=autopilot,
+            autopilot=profile.flavour,
             custom_mode=custom,
-            flight_mode=decode_flight_mode(autopilot, custom),
+            flight_mode=profile.decode_mode(custom),
             armed=bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
         )
         assert self._loop is not None
@@ -363,10 +352,11 @@ class MavlinkLink(VehicleLink):
             return  # another gimbal than the one the manager reports
         frame = self._gimbal_frame
         if frame is None:
-            # The autopilot drives this mount itself: its parameters say how it reports.
             if comp != self.settings.target_component:
-                frame = self._gimbal_frame = GimbalReportFrame.PROTOCOL
+                frame = self.profile.gimbal_report_frame("auto", from_autopilot=False).frame
+                self._gimbal_frame = frame
             else:
+                # The autopilot drives this mount itself: its parameters say how it reports.
                 if self._gimbal_frame_task is None:
                     self._gimbal_frame_task = self._spawn(
                         self._resolve_gimbal_frame(device), "gimbal-frame"
@@ -387,31 +377,17 @@ class MavlinkLink(VehicleLink):
 
     async def _resolve_gimbal_frame(self, device: int) -> None:
         """Read the mount's parameters to learn whether it reports body-frame angles."""
-        frame = GimbalReportFrame.PROTOCOL
-        how = "gimbal protocol v2 frames"
+        profile = self.profile
+        mount: dict[str, float] | None
         try:
-            if self._flavour is AutopilotFlavour.ARDUPILOT:
-                index = device if device in (1, 2) else 1
-                mount_type = await self.read_parameter(f"MNT{index}_TYPE")
-                if int(mount_type) == 1:  # Servo: the servo angles, lean subtracted
-                    frame, how = GimbalReportFrame.BODY, f"MNT{index}_TYPE 1 (servo): body frame"
-                else:
-                    how = f"MNT{index}_TYPE {int(mount_type)}: gimbal protocol v2 frames"
-            else:
-                out = await self.read_parameter("MNT_MODE_OUT")
-                stab = await self.read_parameter("MNT_DO_STAB")
-                if int(out) == 0 and int(stab) != 0:  # AUX output, stabilised by PX4
-                    frame, how = GimbalReportFrame.BODY, f"MNT_DO_STAB {int(stab)}: body frame"
-                else:
-                    how = f"MNT_MODE_OUT {int(out)}, MNT_DO_STAB {int(stab)}: protocol frames"
+            mount = {
+                name: await self.read_parameter(name) for name in profile.mount_parameters(device)
+            }
         except (CommandTimeoutError, LinkClosedError):
-            # ArduPilot's own mounts that report from the autopilot are servo mounts far
-            # more often than not; PX4's manager reports the commanded earth attitude.
-            if self._flavour is AutopilotFlavour.ARDUPILOT:
-                frame = GimbalReportFrame.BODY
-            how = f"mount parameters unreadable: assuming {frame.value} frame"
-        self._gimbal_frame = frame
-        self._set(gimbal_frame_note=how)
+            mount = None
+        decided = profile.gimbal_report_frame("auto", from_autopilot=True, mount=mount)
+        self._gimbal_frame = decided.frame
+        self._set(gimbal_frame_note=decided.note)
         self._notify()
 
     async def read_parameter(self, name: str, timeout_s: float | None = None) -> float:
@@ -442,10 +418,9 @@ class MavlinkLink(VehicleLink):
         future = self._param_waiters.pop(name, None)
         if future is None or future.done():
             return
-        value = float(msg.param_value)
-        if self._flavour is AutopilotFlavour.PX4 and int(msg.param_type) in _INT_PARAM_TYPES:
-            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
-        future.set_result(value)
+        future.set_result(
+            self.profile.decode_parameter(float(msg.param_value), int(msg.param_type))
+        )
 
     def _on_sys_status(self, msg: Any, now: float) -> None:
         self._set(
@@ -753,10 +728,8 @@ class MavlinkLink(VehicleLink):
         # directly (a servo mount at once), so the reported attitude follows the plan with
         # no loop closed here; ArduPilot ignores angles sent with rates, a rate-only target
         # drifts, and PX4 1.16 ignores the GIMBAL_MANAGER_SET_PITCHYAW message.
-        servo_mount = (
-            self._flavour is AutopilotFlavour.ARDUPILOT
-            and self._gimbal_frame is GimbalReportFrame.BODY
-        )
+        frame = self._gimbal_frame
+        servo_mount = frame is not None and self.profile.precompensates_servo_mount(frame)
         roll, pitch, yaw = gimbal_angle_target(
             command, servo_mount, self._t.attitude, self._clock()
         )
@@ -797,49 +770,26 @@ class MavlinkLink(VehicleLink):
         self._require_flight_commands("disarm")
         return await self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
 
-    async def _set_mode(self, verb: str, ardupilot: int, px4: tuple[int, int]) -> CommandResult:
+    async def _set_mode(self, verb: str, params: tuple[int, ...]) -> CommandResult:
         self._require_flight_commands(verb)
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            return await self.command(mav.MAV_CMD_DO_SET_MODE, (base, ardupilot))
-        return await self.command(mav.MAV_CMD_DO_SET_MODE, (base, *px4))
+        return await self.command(mav.MAV_CMD_DO_SET_MODE, params)
 
     async def set_guided_mode(self) -> CommandResult:
-        return await self._set_mode(
-            "set_guided_mode", ARDUPILOT_GUIDED_MODE, (PX4_MAIN_OFFBOARD, 0)
-        )
+        return await self._set_mode("set_guided_mode", self.profile.guided_mode_params)
 
     async def land(self) -> CommandResult:
         # A mode change rather than NAV_LAND: it lands where the vehicle is, with no
         # latitude/longitude parameters that would need NaN ("here") to mean that.
-        return await self._set_mode("land", ARDUPILOT_LAND_MODE, (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND))
+        return await self._set_mode("land", self.profile.land_mode_params)
 
     async def takeoff(self, altitude_m: float) -> CommandResult:
         self._require_flight_commands("takeoff")
         require_finite("takeoff", altitude_m=altitude_m)
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            # ArduPilot: param7 in metres above home; lat/lon/yaw ignored by copter.
-            return await self.command(mav.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m))
-        # PX4: param7 is AMSL, and lat/lon/yaw are used when finite, so give them the
-        # vehicle's own (NaN, PX4's "here", is never sent).
-        t = self._t
-        if t.home is None or t.global_position is None or t.attitude is None:
-            raise MissingTelemetryError(
-                f"takeoff({altitude_m}): PX4 needs home, global position and attitude first"
-            )
-        params = (
-            0.0,
-            0.0,
-            0.0,
-            math.degrees(t.attitude.yaw_rad),
-            t.global_position.latitude_deg,
-            t.global_position.longitude_deg,
-            t.home.altitude_amsl_m + altitude_m,
-        )
+        takeoff = self.profile.takeoff_command(altitude_m, self._t)
         return await self._command(
             mav.MAV_CMD_NAV_TAKEOFF,
-            params,
+            takeoff.params,
             self.settings.target_component,
             self.settings.command_retries,
-            global_frame=mav.MAV_FRAME_GLOBAL,
+            global_frame=mav.MAV_FRAME_GLOBAL if takeoff.global_frame else None,
         )

@@ -29,41 +29,44 @@ import time
 from collections.abc import AsyncGenerator, Callable, Sequence
 from typing import Any
 
-from cinepilot.adapters.vehicle import (
-    ARDUPILOT_GUIDED_MODE,
+from cinepilot.adapters.autopilot import profile_for_heartbeat
+from cinepilot.adapters.checks import (
+    check_gimbal_command,
+    check_lens,
+    check_setpoint,
+    require_finite,
+)
+from cinepilot.adapters.errors import (
+    BackendUnavailableError,
+    CommandParamsError,
+    CommandTimeoutError,
+    LinkClosedError,
+    SigningNotSupportedError,
+    VehicleLinkError,
+)
+from cinepilot.adapters.gimbal_frames import (
+    GimbalReportFrame,
+    gimbal_angle_target,
+    gimbal_attitude_from_status,
+    wrap_pi,
+)
+from cinepilot.adapters.link import Clock, VehicleLink
+from cinepilot.adapters.readiness import is_prearm_text
+from cinepilot.adapters.settings import LinkSettings
+from cinepilot.adapters.telemetry import (
     MAV_RESULT_ACCEPTED,
     AttitudeEuler,
-    AutopilotFlavour,
-    BackendUnavailableError,
     CameraResult,
-    Clock,
-    CommandParamsError,
     CommandResult,
-    CommandTimeoutError,
     EkfStatus,
     GeoPoint,
     GimbalAttitude,
     GimbalManagerStatus,
-    GimbalReportFrame,
     GlobalPosition,
     HeardComponent,
     LandedState,
-    LinkClosedError,
-    LinkSettings,
     LocalPositionNed,
-    SigningNotSupportedError,
     SysStatus,
-    VehicleLink,
-    VehicleLinkError,
-    check_gimbal_command,
-    check_lens,
-    check_setpoint,
-    decode_flight_mode,
-    gimbal_angle_target,
-    gimbal_attitude_from_status,
-    is_prearm_text,
-    require_finite,
-    wrap_pi,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
@@ -78,8 +81,6 @@ _MAV_CMD_NAV_LAND = 21
 _ZOOM_TYPE_FOCAL_LENGTH = 3
 _FOCUS_TYPE_METERS = 3
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
-_MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-_MAV_AUTOPILOT_PX4 = 12
 _MAV_RESULT_FAILED = 4
 _MAV_RESULT_DENIED = 2
 _COMMAND_NAMES = {
@@ -313,16 +314,13 @@ class MavsdkLink(VehicleLink):
         if msg.component_id != s.target_component:
             return
         fields = json.loads(msg.fields_json)
-        autopilot = {
-            _MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotFlavour.ARDUPILOT,
-            _MAV_AUTOPILOT_PX4: AutopilotFlavour.PX4,
-        }.get(int(fields["autopilot"]), s.autopilot)
+        profile = profile_for_heartbeat(int(fields["autopilot"])) or s.profile
         custom = int(fields["custom_mode"])
         self._set(
             heartbeat_s=now,
-            autopilot=autopilot,
+            autopilot=profile.flavour,
             custom_mode=custom,
-            flight_mode=decode_flight_mode(autopilot, custom),
+            flight_mode=profile.decode_mode(custom),
             armed=bool(int(fields["base_mode"]) & _MAV_MODE_FLAG_SAFETY_ARMED),
         )
         assert self._loop is not None
@@ -438,24 +436,13 @@ class MavsdkLink(VehicleLink):
             self._set(gimbal=attitude)
 
     def _report_frame(self, component: int) -> GimbalReportFrame:
-        """How to read a raw attitude status from ``component``.
-
-        "auto": a mount that ArduPilot drives itself (status from the autopilot's own
-        component) is taken to be its servo mount, which reports body-frame servo angles;
-        the pymavlink backend reads MNTx_TYPE to be sure, MAVSDK's parameter plugin cannot
-        be used on this link before the autopilot is discovered.
-        """
-        setting = self.settings.gimbal_report_frame
-        if setting == "body":
-            return GimbalReportFrame.BODY
-        if setting == "protocol":
-            return GimbalReportFrame.PROTOCOL
-        if (
-            self._flavour is AutopilotFlavour.ARDUPILOT
-            and component == self.settings.target_component
-        ):
-            return GimbalReportFrame.BODY
-        return GimbalReportFrame.PROTOCOL
+        """How to read a raw attitude status from ``component``: the profile's rule, with
+        the mount's parameters unread (MAVSDK's parameter plugin cannot be used on this link
+        before the autopilot is discovered)."""
+        from_autopilot = component == self.settings.target_component
+        return self.profile.gimbal_report_frame(
+            self.settings.gimbal_report_frame, from_autopilot
+        ).frame
 
     def _on_gimbal_control(self, c: Any, now: float) -> None:
         self._set(
@@ -610,10 +597,8 @@ class MavsdkLink(VehicleLink):
         self._checked(lambda: check_gimbal_command(command))
         # Angle targets with an earth-frame yaw on both autopilots (GIMBAL_MANAGER_SET_
         # ATTITUDE, rates unset): ArduPilot and PX4 point the mount at them directly.
-        servo_mount = (
-            self._flavour is AutopilotFlavour.ARDUPILOT
-            and self._report_frame(self.settings.target_component) is GimbalReportFrame.BODY
-        )
+        frame = self._report_frame(self.settings.target_component)
+        servo_mount = self.profile.precompensates_servo_mount(frame)
         roll, pitch, yaw = gimbal_angle_target(
             command, servo_mount, self._t.attitude, self._clock()
         )
@@ -657,13 +642,16 @@ class MavsdkLink(VehicleLink):
         )
 
     async def set_guided_mode(self) -> CommandResult:
-        """PX4: ``offboard.start()``, which needs ``send_setpoint`` first. ArduPilot: GUIDED."""
+        """A firmware whose guided mode needs a live setpoint stream (PX4's OFFBOARD):
+        ``offboard.start()``, which needs ``send_setpoint`` first; else DO_SET_MODE."""
         self._require_flight_commands("set_guided_mode")
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            return await self.command(_MAV_CMD_DO_SET_MODE, (1, ARDUPILOT_GUIDED_MODE))
+        profile = self.profile
+        if not profile.streams_before_guided:
+            return await self.command(_MAV_CMD_DO_SET_MODE, profile.guided_mode_params)
         offboard = self._plugin("offboard")
+        params = tuple(float(v) for v in profile.guided_mode_params)
         return await self._plugin_call(
-            _MAV_CMD_DO_SET_MODE, self.settings.target_component, offboard.start, (1.0, 6.0)
+            _MAV_CMD_DO_SET_MODE, self.settings.target_component, offboard.start, params
         )
 
     async def takeoff(self, altitude_m: float) -> CommandResult:
