@@ -22,46 +22,27 @@ from typing import Any, ClassVar
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from cinepilot.adapters.autopilot import profile_for_heartbeat
 from cinepilot.adapters.autopilot.profile import REPORT_FRAME_SETTINGS
+from cinepilot.adapters.backend import LinkBackend
 from cinepilot.adapters.checks import (
     check_gimbal_command,
     check_lens,
     check_setpoint,
     require_finite,
 )
-from cinepilot.adapters.errors import (
-    CommandParamsError,
-    CommandTimeoutError,
-    LinkClosedError,
-)
+from cinepilot.adapters.errors import CommandTimeoutError, LinkClosedError
 from cinepilot.adapters.gimbal_frames import (
     GimbalReportFrame,
-    euler_from_quaternion,
     gimbal_angle_target,
-    gimbal_attitude_from_status,
     quaternion_from_euler,
 )
-from cinepilot.adapters.link import Clock, VehicleLink
-from cinepilot.adapters.readiness import is_prearm_text
+from cinepilot.adapters.link import Clock
+from cinepilot.adapters.mavlink_records import text
 from cinepilot.adapters.settings import LinkSettings, load_signing_key
 from cinepilot.adapters.telemetry import (
-    MAV_RESULT_ACCEPTED,
     MAV_RESULT_IN_PROGRESS,
-    AttitudeEuler,
-    CameraInformation,
     CameraResult,
-    CameraSettings,
     CommandResult,
-    EkfStatus,
-    GeoPoint,
-    GimbalManagerInformation,
-    GimbalManagerStatus,
-    GlobalPosition,
-    HeardComponent,
-    LandedState,
-    LocalPositionNed,
-    SysStatus,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
@@ -79,13 +60,10 @@ def command_name(command_id: int) -> str:
     return entry.name if entry is not None else f"MAV_CMD_{command_id}"
 
 
-def _text(value: Any) -> str:
-    raw = value if isinstance(value, (bytes, bytearray)) else bytes(int(v) for v in value)
-    return bytes(raw).split(b"\0", 1)[0].decode("utf-8", errors="replace")
-
-
-class MavlinkLink(VehicleLink):
+class MavlinkLink(LinkBackend):
     """:class:`VehicleLink` over pymavlink (serial, UDP or TCP connection strings)."""
+
+    task_prefix = "mavlink-link"
 
     def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
         super().__init__(settings, clock)
@@ -96,19 +74,13 @@ class MavlinkLink(VehicleLink):
             else None
         )
         self._conn: Any = None
-        self._loop: asyncio.AbstractEventLoop | None = None
         self._fd: int | None = None
-        self._closed = False
-        self._tasks: set[asyncio.Task[None]] = set()
         self._stream_task: asyncio.Task[None] | None = None
-        self._watchdog: asyncio.TimerHandle | None = None
-        self._alive = False
         self._pending: dict[tuple[int, int], asyncio.Future[Any]] = {}
         self._in_progress: set[tuple[int, int]] = set()
         self._locks: dict[tuple[int, int], asyncio.Lock] = {}
         self._start_s = clock()
         self._stream_results: dict[tuple[int, int], CommandResult | None] = {}
-        self._heard: dict[tuple[int, int], HeardComponent] = {}
         self._param_waiters: dict[str, asyncio.Future[float]] = {}
         # How the gimbal's attitude reports are to be read; None until resolved.
         self._gimbal_frame: GimbalReportFrame | None = REPORT_FRAME_SETTINGS.get(
@@ -162,28 +134,15 @@ class MavlinkLink(VehicleLink):
     async def close(self) -> None:
         if self._closed:
             return
-        self._closed = True
-        if self._watchdog is not None:
-            self._watchdog.cancel()
         if self._loop is not None and self._fd is not None:
             self._loop.remove_reader(self._fd)
-        tasks = list(self._tasks)
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        await self._stop_tasks()
         for future in self._pending.values():
             if not future.done():
                 future.set_exception(LinkClosedError("link closed while waiting for an ack"))
         if self._conn is not None:
             self._conn.close()
         self._notify()
-
-    def _spawn(self, coro: Any, name: str) -> asyncio.Task[None]:
-        assert self._loop is not None
-        task: asyncio.Task[None] = self._loop.create_task(coro, name=f"mavlink-link-{name}")
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
-        return task
 
     def _require_conn(self) -> Any:
         if self._conn is None or self._closed:
@@ -221,128 +180,28 @@ class MavlinkLink(VehicleLink):
 
     def _handle(self, msg: Any) -> bool:
         kind = msg.get_type()
-        noted = kind == "HEARTBEAT" and self._note_heard(msg)
-        if kind == "BAD_DATA" or msg.get_srcSystem() != self.settings.target_system:
+        if kind == "BAD_DATA":
+            return False
+        system, component, now = msg.get_srcSystem(), msg.get_srcComponent(), self._clock()
+        noted = kind == "HEARTBEAT" and self._note_heard(
+            system, component, int(msg.type), int(msg.autopilot), now
+        )
+        if system != self.settings.target_system:
             return noted  # another vehicle: only what was heard of it changed
         self._bump("messages_received")
         handler = self._handlers.get(kind)
         if handler is None:
-            return False
-        now = self._clock()
+            return self._apply_record(kind, msg.to_dict(), now, component)
         handler(self, msg, now)
         return True
 
-    def _note_heard(self, msg: Any) -> bool:
-        """Remember every sender of HEARTBEATs: it names a misconfigured vehicle."""
-        key = (msg.get_srcSystem(), msg.get_srcComponent())
-        now = self._clock()
-        known = self._heard.get(key)
-        self._heard[key] = HeardComponent(key[0], key[1], int(msg.type), int(msg.autopilot), now)
-        # The snapshot is refreshed at most once a second per sender: it is for diagnosis.
-        if known is None or now - known.last_s >= 1.0:
-            self._set(heard=tuple(self._heard.values()))
-            return True
-        return False
-
     def _on_heartbeat(self, msg: Any, now: float) -> None:
-        comp = msg.get_srcComponent()
-        if comp not in self._t.components:
-            self._set(components=self._t.components | {comp})
-        if comp != self.settings.target_component or msg.type == mav.MAV_TYPE_GCS:
-            return
-        profile = profile_for_heartbeat(int(msg.autopilot)) or self.settings.profile
-        custom = int(msg.custom_mode)
-        self._set(
-            heartbeat_s=now,
-            autopilot=profile.flavour,
-            custom_mode=custom,
-            flight_mode=profile.decode_mode(custom),
-            armed=bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
-        )
-        assert self._loop is not None
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-        self._watchdog = self._loop.call_later(
-            self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
-        )
-        if not self._alive:
+        if self._heartbeat_from(msg.get_srcComponent(), msg.to_dict(), now):
             # First contact or the link is back: the autopilot may have rebooted and
             # forgotten our stream rates, so ask again.
-            self._alive = True
             if self._stream_task is not None:
                 self._stream_task.cancel()
             self._stream_task = self._spawn(self._request_streams(), "streams")
-
-    def _on_heartbeat_timeout(self) -> None:
-        self._watchdog = None
-        if self._alive:
-            self._alive = False
-            self._bump("link_losses")
-            self._notify()  # waiters see link_alive turn false without polling
-
-    def _on_local_position(self, msg: Any, now: float) -> None:
-        self._set(
-            local_position=LocalPositionNed(
-                received_s=now,
-                position_ned_m=(float(msg.x), float(msg.y), float(msg.z)),
-                velocity_ned_m_s=(float(msg.vx), float(msg.vy), float(msg.vz)),
-            )
-        )
-
-    def _on_attitude(self, msg: Any, now: float) -> None:
-        self._set(
-            attitude=AttitudeEuler(
-                received_s=now,
-                roll_rad=float(msg.roll),
-                pitch_rad=float(msg.pitch),
-                yaw_rad=float(msg.yaw),
-                yaw_rate_rad_s=float(msg.yawspeed),
-            )
-        )
-
-    def _on_attitude_quaternion(self, msg: Any, now: float) -> None:
-        q = (msg.q1, msg.q2, msg.q3, msg.q4)
-        if not all(math.isfinite(v) for v in q):
-            return
-        roll, pitch, yaw = euler_from_quaternion(q)
-        self._set(
-            attitude=AttitudeEuler(
-                received_s=now,
-                roll_rad=roll,
-                pitch_rad=pitch,
-                yaw_rad=yaw,
-                yaw_rate_rad_s=float(msg.yawspeed),
-            )
-        )
-
-    def _on_global_position(self, msg: Any, now: float) -> None:
-        self._set(
-            global_position=GlobalPosition(
-                received_s=now,
-                latitude_deg=msg.lat * 1e-7,
-                longitude_deg=msg.lon * 1e-7,
-                altitude_amsl_m=msg.alt * 1e-3,
-                relative_altitude_m=msg.relative_alt * 1e-3,
-                heading_rad=None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0),
-            )
-        )
-
-    def _on_home(self, msg: Any, now: float) -> None:
-        self._set(
-            home=GeoPoint(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
-        )
-
-    def _on_origin(self, msg: Any, now: float) -> None:
-        self._set(
-            origin=GeoPoint(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
-        )
-
-    def _on_ext_state(self, msg: Any, now: float) -> None:
-        try:
-            landed = LandedState(int(msg.landed_state))
-        except ValueError:
-            landed = LandedState.UNDEFINED
-        self._set(landed_state=landed)
 
     def _on_gimbal_device(self, msg: Any, now: float) -> None:
         comp = msg.get_srcComponent()
@@ -362,18 +221,7 @@ class MavlinkLink(VehicleLink):
                         self._resolve_gimbal_frame(device), "gimbal-frame"
                     )
                 return
-        att = self._t.attitude
-        attitude = gimbal_attitude_from_status(
-            now,
-            device,
-            msg.q,
-            int(msg.flags),
-            att.yaw_rad if att is not None else None,
-            frame,
-            (att.roll_rad, att.pitch_rad, att.yaw_rad) if att is not None else None,
-        )
-        if attitude is not None:
-            self._set(gimbal=attitude)
+        self._gimbal_status(now, device, msg.q, int(msg.flags), frame)
 
     async def _resolve_gimbal_frame(self, device: int) -> None:
         """Read the mount's parameters to learn whether it reports body-frame angles."""
@@ -414,7 +262,7 @@ class MavlinkLink(VehicleLink):
         raise CommandTimeoutError(f"parameter {name}: no PARAM_VALUE after retries")
 
     def _on_param_value(self, msg: Any, now: float) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else _text(msg.param_id)
+        name = text(msg.param_id)
         future = self._param_waiters.pop(name, None)
         if future is None or future.done():
             return
@@ -422,76 +270,8 @@ class MavlinkLink(VehicleLink):
             self.profile.decode_parameter(float(msg.param_value), int(msg.param_type))
         )
 
-    def _on_sys_status(self, msg: Any, now: float) -> None:
-        self._set(
-            sys_status=SysStatus(
-                received_s=now,
-                present=int(msg.onboard_control_sensors_present),
-                enabled=int(msg.onboard_control_sensors_enabled),
-                health=int(msg.onboard_control_sensors_health),
-            )
-        )
-
-    def _on_ekf_status(self, msg: Any, now: float) -> None:
-        self._set(ekf=EkfStatus(received_s=now, flags=int(msg.flags)))
-
-    def _on_gimbal_manager_info(self, msg: Any, now: float) -> None:
-        self._set(
-            gimbal_manager=GimbalManagerInformation(
-                received_s=now,
-                gimbal_device_id=int(msg.gimbal_device_id),
-                cap_flags=int(msg.cap_flags),
-                pitch_min_rad=float(msg.pitch_min),
-                pitch_max_rad=float(msg.pitch_max),
-                yaw_min_rad=float(msg.yaw_min),
-                yaw_max_rad=float(msg.yaw_max),
-            )
-        )
-
-    def _on_gimbal_manager_status(self, msg: Any, now: float) -> None:
-        self._set(
-            gimbal_status=GimbalManagerStatus(
-                received_s=now,
-                gimbal_device_id=int(msg.gimbal_device_id),
-                primary_control=(int(msg.primary_control_sysid), int(msg.primary_control_compid)),
-                secondary_control=(
-                    int(msg.secondary_control_sysid),
-                    int(msg.secondary_control_compid),
-                ),
-                flags=int(msg.flags),
-            )
-        )
-
-    def _on_camera_info(self, msg: Any, now: float) -> None:
-        self._set(
-            camera=CameraInformation(
-                received_s=now,
-                component_id=msg.get_srcComponent(),
-                vendor_name=_text(msg.vendor_name),
-                model_name=_text(msg.model_name),
-                focal_length_mm=float(msg.focal_length),
-                sensor_width_mm=float(msg.sensor_size_h),
-                sensor_height_mm=float(msg.sensor_size_v),
-                resolution_px=(int(msg.resolution_h), int(msg.resolution_v)),
-                flags=int(msg.flags),
-            )
-        )
-
-    def _on_camera_settings(self, msg: Any, now: float) -> None:
-        self._set(
-            camera_settings=CameraSettings(
-                received_s=now,
-                component_id=msg.get_srcComponent(),
-                zoom_level_percent=float(msg.zoomLevel),
-                focus_level_percent=float(msg.focusLevel),
-            )
-        )
-
     def _on_status_text(self, msg: Any, now: float) -> None:
-        text = msg.text if isinstance(msg.text, str) else _text(msg.text)
-        self._set(last_status_text=text)
-        if is_prearm_text(text):
-            self._set(prearm_text=text)
+        self._status_text(text(msg.text))
 
     def _on_ack(self, msg: Any, now: float) -> None:
         s = self.settings
@@ -512,24 +292,12 @@ class MavlinkLink(VehicleLink):
 
     _handlers: ClassVar[dict[str, Callable[[MavlinkLink, Any, float], None]]] = {
         "HEARTBEAT": _on_heartbeat,
-        "LOCAL_POSITION_NED": _on_local_position,
-        "ATTITUDE": _on_attitude,
-        "ATTITUDE_QUATERNION": _on_attitude_quaternion,
-        "GLOBAL_POSITION_INT": _on_global_position,
-        "HOME_POSITION": _on_home,
-        "GPS_GLOBAL_ORIGIN": _on_origin,
-        "EXTENDED_SYS_STATE": _on_ext_state,
         "GIMBAL_DEVICE_ATTITUDE_STATUS": _on_gimbal_device,
-        "GIMBAL_MANAGER_INFORMATION": _on_gimbal_manager_info,
-        "GIMBAL_MANAGER_STATUS": _on_gimbal_manager_status,
-        "CAMERA_INFORMATION": _on_camera_info,
-        "CAMERA_SETTINGS": _on_camera_settings,
         "STATUSTEXT": _on_status_text,
         "COMMAND_ACK": _on_ack,
-        "SYS_STATUS": _on_sys_status,
-        "EKF_STATUS_REPORT": _on_ekf_status,
         "PARAM_VALUE": _on_param_value,
     }
+    """Messages with more to do than a record (:data:`mavlink_records.RECORDS` has those)."""
 
     # ----------------------------------------------------------------- streams
     async def _request_streams(self) -> None:
@@ -597,11 +365,7 @@ class MavlinkLink(VehicleLink):
         conn = self._require_conn()
         assert self._loop is not None
         name = command_name(command_id)
-        p = [float(v) for v in params]
-        if len(p) > 7:
-            raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
-        p += [0.0] * (7 - len(p))
-        self._checked(lambda: require_finite(name, params=p))
+        p = self._command_params(name, params)
         key = (command_id, component)
         lock = self._locks.setdefault(key, asyncio.Lock())
         timeout_s = self.settings.command_timeout_s
@@ -621,17 +385,9 @@ class MavlinkLink(VehicleLink):
                         ack = await asyncio.wait_for(asyncio.shield(future), timeout_s)
                     except asyncio.TimeoutError:
                         continue
-                    result = CommandResult(
-                        command=command_id,
-                        command_name=name,
-                        result_code=int(ack.result),
-                        accepted=int(ack.result) == MAV_RESULT_ACCEPTED,
-                        target_component=component,
-                        params=tuple(p),
-                        progress=int(ack.progress),
+                    return self._result(
+                        command_id, name, int(ack.result), component, p, int(ack.progress)
                     )
-                    self._set(last_ack=result)
-                    return result
             finally:
                 self._pending.pop(key, None)
                 self._in_progress.discard(key)

@@ -29,7 +29,7 @@ import time
 from collections.abc import AsyncGenerator, Callable, Sequence
 from typing import Any
 
-from cinepilot.adapters.autopilot import profile_for_heartbeat
+from cinepilot.adapters.backend import LinkBackend
 from cinepilot.adapters.checks import (
     check_gimbal_command,
     check_lens,
@@ -38,35 +38,26 @@ from cinepilot.adapters.checks import (
 )
 from cinepilot.adapters.errors import (
     BackendUnavailableError,
-    CommandParamsError,
     CommandTimeoutError,
     LinkClosedError,
     SigningNotSupportedError,
     VehicleLinkError,
 )
-from cinepilot.adapters.gimbal_frames import (
-    GimbalReportFrame,
-    gimbal_angle_target,
-    gimbal_attitude_from_status,
-    wrap_pi,
-)
-from cinepilot.adapters.link import Clock, VehicleLink
-from cinepilot.adapters.readiness import is_prearm_text
+from cinepilot.adapters.gimbal_frames import GimbalReportFrame, gimbal_angle_target, wrap_pi
+from cinepilot.adapters.link import Clock
+from cinepilot.adapters.mavlink_records import text
 from cinepilot.adapters.settings import LinkSettings
 from cinepilot.adapters.telemetry import (
     MAV_RESULT_ACCEPTED,
     AttitudeEuler,
     CameraResult,
     CommandResult,
-    EkfStatus,
     GeoPoint,
     GimbalAttitude,
     GimbalManagerStatus,
     GlobalPosition,
-    HeardComponent,
     LandedState,
     LocalPositionNed,
-    SysStatus,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
@@ -80,7 +71,6 @@ _MAV_CMD_NAV_TAKEOFF = 22
 _MAV_CMD_NAV_LAND = 21
 _ZOOM_TYPE_FOCAL_LENGTH = 3
 _FOCUS_TYPE_METERS = 3
-_MAV_MODE_FLAG_SAFETY_ARMED = 128
 _MAV_RESULT_FAILED = 4
 _MAV_RESULT_DENIED = 2
 _COMMAND_NAMES = {
@@ -98,8 +88,10 @@ def _command_name(command_id: int) -> str:
     return _COMMAND_NAMES.get(command_id, f"MAV_CMD_{command_id}")
 
 
-class MavsdkLink(VehicleLink):
+class MavsdkLink(LinkBackend):
     """:class:`VehicleLink` over MAVSDK; connection strings like ``udpin://127.0.0.1:P``."""
+
+    task_prefix = "mavsdk-link"
 
     def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
         super().__init__(settings, clock)
@@ -111,13 +103,7 @@ class MavsdkLink(VehicleLink):
         self._mavsdk: Any = None
         self._system: Any = None
         self._plugins: dict[str, Any] = {}
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._closed = False
-        self._tasks: set[asyncio.Task[None]] = set()
-        self._watchdog: asyncio.TimerHandle | None = None
-        self._alive = False
         self._gimbal_id = 0
-        self._heard: dict[tuple[int, int], HeardComponent] = {}
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self, autopilot_timeout_s: float = 10.0) -> None:
@@ -181,8 +167,12 @@ class MavsdkLink(VehicleLink):
                 self._on_gimbal_device,
             ),
             # Arming readiness, read the way the pymavlink backend reads it.
-            ("sys-status", direct.subscribe_message("SYS_STATUS"), self._on_sys_status),
-            ("ekf", direct.subscribe_message("EKF_STATUS_REPORT"), self._on_ekf_status),
+            ("sys-status", direct.subscribe_message("SYS_STATUS"), self._record("SYS_STATUS")),
+            (
+                "ekf",
+                direct.subscribe_message("EKF_STATUS_REPORT"),
+                self._record("EKF_STATUS_REPORT"),
+            ),
             ("statustext", direct.subscribe_message("STATUSTEXT"), self._on_status_text),
         ]
         for name, stream, apply in follow:
@@ -192,23 +182,11 @@ class MavsdkLink(VehicleLink):
     async def close(self) -> None:
         if self._closed:
             return
-        self._closed = True
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-        tasks = list(self._tasks)
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        await self._stop_tasks()
         if self._mavsdk is not None:
             # destroy() joins MAVSDK's threads: keep it off the loop thread.
             await asyncio.to_thread(self._mavsdk.destroy)
         self._notify()
-
-    def _spawn(self, coro: Any, name: str) -> None:
-        assert self._loop is not None
-        task: asyncio.Task[None] = self._loop.create_task(coro, name=f"mavsdk-link-{name}")
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
 
     async def _follow(
         self, stream: AsyncGenerator[Any, None], apply: Callable[[Any, float], None]
@@ -267,74 +245,27 @@ class MavsdkLink(VehicleLink):
 
     # ----------------------------------------------------------------- telemetry
 
-    def _on_sys_status(self, msg: Any, now: float) -> None:
-        if msg.system_id != self.settings.target_system:
-            return
-        f = json.loads(msg.fields_json)
-        self._set(
-            sys_status=SysStatus(
-                received_s=now,
-                present=int(f.get("onboard_control_sensors_present", 0)),
-                enabled=int(f.get("onboard_control_sensors_enabled", 0)),
-                health=int(f.get("onboard_control_sensors_health", 0)),
-            )
-        )
+    def _record(self, kind: str) -> Callable[[Any, float], None]:
+        """The handler of a raw message that is only a record (SYS_STATUS, ...)."""
 
-    def _on_ekf_status(self, msg: Any, now: float) -> None:
-        if msg.system_id == self.settings.target_system:
-            flags = int(json.loads(msg.fields_json).get("flags", 0))
-            self._set(ekf=EkfStatus(received_s=now, flags=flags))
+        def apply(msg: Any, now: float) -> None:
+            if msg.system_id == self.settings.target_system:
+                fields = json.loads(msg.fields_json)
+                self._apply_record(kind, fields, now, int(msg.component_id))
+
+        return apply
 
     def _on_status_text(self, msg: Any, now: float) -> None:
-        if msg.system_id != self.settings.target_system:
-            return
-        raw = json.loads(msg.fields_json).get("text", "")
-        text = raw if isinstance(raw, str) else "".join(chr(int(c)) for c in raw if int(c))
-        text = text.split("\0", 1)[0]
-        self._set(last_status_text=text)
-        if is_prearm_text(text):
-            self._set(prearm_text=text)
+        if msg.system_id == self.settings.target_system:
+            self._status_text(text(json.loads(msg.fields_json).get("text", "")))
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
-        s = self.settings
         self._bump("messages_received")
-        fields_all = json.loads(msg.fields_json)
-        key = (int(msg.system_id), int(msg.component_id))
-        known = self._heard.get(key)
-        self._heard[key] = HeardComponent(
-            key[0], key[1], int(fields_all.get("type", 0)), int(fields_all.get("autopilot", 0)),
-            now,
-        )  # fmt: skip
-        if known is None or now - known.last_s >= 1.0:
-            self._set(heard=tuple(self._heard.values()))
-        if msg.system_id != s.target_system:
-            return
-        if msg.component_id not in self._t.components:
-            self._set(components=self._t.components | {int(msg.component_id)})
-        if msg.component_id != s.target_component:
-            return
-        fields = json.loads(msg.fields_json)
-        profile = profile_for_heartbeat(int(fields["autopilot"])) or s.profile
-        custom = int(fields["custom_mode"])
-        self._set(
-            heartbeat_s=now,
-            autopilot=profile.flavour,
-            custom_mode=custom,
-            flight_mode=profile.decode_mode(custom),
-            armed=bool(int(fields["base_mode"]) & _MAV_MODE_FLAG_SAFETY_ARMED),
-        )
-        assert self._loop is not None
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-        self._watchdog = self._loop.call_later(s.heartbeat_timeout_s, self._on_timeout)
-        self._alive = True
-
-    def _on_timeout(self) -> None:
-        self._watchdog = None
-        if self._alive:
-            self._alive = False
-            self._bump("link_losses")
-            self._notify()
+        f = json.loads(msg.fields_json)
+        system, component = int(msg.system_id), int(msg.component_id)
+        self._note_heard(system, component, int(f.get("type", 0)), int(f.get("autopilot", 0)), now)
+        if system == self.settings.target_system:
+            self._heartbeat_from(component, f, now)
 
     def _on_position_velocity(self, pv: Any, now: float) -> None:
         p, v = pv.position, pv.velocity
@@ -421,19 +352,15 @@ class MavsdkLink(VehicleLink):
         gim = self._t.gimbal
         if gim is not None and now - gim.received_s < 0.5 and gim.flags == 0:
             return  # the gimbal plugin is reporting: keep its resolved angles
-        fields = json.loads(msg.fields_json)
-        att = self._t.attitude
-        attitude = gimbal_attitude_from_status(
+        f = json.loads(msg.fields_json)
+        component = int(msg.component_id)
+        self._gimbal_status(
             now,
-            int(fields.get("gimbal_device_id", 0)) or int(msg.component_id),
-            [float(v) for v in fields.get("q", ())],
-            int(fields.get("flags", 0)),
-            att.yaw_rad if att is not None else None,
-            self._report_frame(int(msg.component_id)),
-            (att.roll_rad, att.pitch_rad, att.yaw_rad) if att is not None else None,
+            int(f.get("gimbal_device_id", 0)) or component,
+            [float(v) for v in f.get("q", ())],
+            int(f.get("flags", 0)),
+            self._report_frame(component),
         )
-        if attitude is not None:
-            self._set(gimbal=attitude)
 
     def _report_frame(self, component: int) -> GimbalReportFrame:
         """How to read a raw attitude status from ``component``: the profile's rule, with
@@ -476,11 +403,7 @@ class MavsdkLink(VehicleLink):
         s = self.settings
         comp = s.target_component if target_component is None else target_component
         name = _command_name(command_id)
-        p = [float(v) for v in params]
-        if len(p) > 7:
-            raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
-        p += [0.0] * (7 - len(p))
-        self._checked(lambda: require_finite(name, params=p))
+        p = self._command_params(name, params)
         fields = {
             "target_system": s.target_system,
             "target_component": comp,
@@ -505,18 +428,8 @@ class MavsdkLink(VehicleLink):
                 f"{name}{tuple(p)} to {s.target_system}/{comp}: no COMMAND_ACK ({exc})"
             ) from exc
         ack_fields = json.loads(ack.fields_json)
-        code = int(ack_fields["result"])
-        result = CommandResult(
-            command=command_id,
-            command_name=name,
-            result_code=code,
-            accepted=code == MAV_RESULT_ACCEPTED,
-            target_component=comp,
-            params=tuple(p),
-            progress=int(ack_fields.get("progress", 0)),
-        )
-        self._set(last_ack=result)
-        return result
+        code, progress = int(ack_fields["result"]), int(ack_fields.get("progress", 0))
+        return self._result(command_id, name, code, comp, p, progress)
 
     async def _plugin_call(
         self, command_id: int, component: int, call: Callable[[], Any], args: tuple[float, ...]
@@ -535,17 +448,9 @@ class MavsdkLink(VehicleLink):
             result_enum = getattr(exc, "result", None)
             detail = getattr(result_enum, "name", str(exc))
             code = _MAV_RESULT_DENIED if "DENIED" in detail else _MAV_RESULT_FAILED
-        result = CommandResult(
-            command=command_id,
-            command_name=_command_name(command_id),
-            result_code=code,
-            accepted=code == MAV_RESULT_ACCEPTED,
-            target_component=component,
-            params=args,
-            detail=detail,
+        return self._result(
+            command_id, _command_name(command_id), code, component, args, detail=detail
         )
-        self._set(last_ack=result)
-        return result
 
     # ------------------------------------------------------------ domain verbs
     async def send_heartbeat(self) -> None:
