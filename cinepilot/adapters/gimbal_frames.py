@@ -118,40 +118,26 @@ def gimbal_attitude_from_status(
     if len(q) != 4 or not all(math.isfinite(v) for v in q):
         return None
     roll, pitch, yaw = euler_from_quaternion(q)
+    yaw_earth: float | None
+    yaw_body: float | None
     if frame is GimbalReportFrame.BODY:
         if vehicle_rpy_rad is None:
             return None
-        roll_e, pitch_e, yaw_e = compose_body_mount(vehicle_rpy_rad, (roll, pitch, yaw))
-        return GimbalAttitude(
-            received_s=received_s,
-            gimbal_device_id=device_id,
-            roll_rad=roll_e,
-            pitch_rad=pitch_e,
-            yaw_earth_rad=wrap_pi(yaw_e),
-            yaw_body_rad=wrap_pi(yaw_e - vehicle_rpy_rad[2]),
-            yaw_in_earth_frame=False,
-            flags=flags,
-        )
-    if flags & GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
-        earth = True
-    elif flags & GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
+        roll, pitch, yaw = compose_body_mount(vehicle_rpy_rad, (roll, pitch, yaw))
         earth = False
+        yaw_earth, yaw_body = wrap_pi(yaw), wrap_pi(yaw - vehicle_rpy_rad[2])
     else:
-        # Devices older than the frame flags: yaw lock means an earth-frame yaw.
-        earth = bool(flags & GIMBAL_DEVICE_FLAGS_YAW_LOCK)
-    if earth:
-        yaw_earth: float | None = yaw
-        yaw_body = None if vehicle_yaw_rad is None else wrap_pi(yaw - vehicle_yaw_rad)
-    else:
-        yaw_body = yaw
-        yaw_earth = None if vehicle_yaw_rad is None else wrap_pi(yaw + vehicle_yaw_rad)
-    return GimbalAttitude(
-        received_s=received_s,
-        gimbal_device_id=device_id,
-        roll_rad=roll,
-        pitch_rad=pitch,
-        yaw_earth_rad=yaw_earth,
-        yaw_body_rad=yaw_body,
-        yaw_in_earth_frame=earth,
-        flags=flags,
-    )
+        if flags & GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME:
+            earth = True
+        elif flags & GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME:
+            earth = False
+        else:
+            # Devices older than the frame flags: yaw lock means an earth-frame yaw.
+            earth = bool(flags & GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+        if earth:
+            yaw_earth = yaw
+            yaw_body = None if vehicle_yaw_rad is None else wrap_pi(yaw - vehicle_yaw_rad)
+        else:
+            yaw_body = yaw
+            yaw_earth = None if vehicle_yaw_rad is None else wrap_pi(yaw + vehicle_yaw_rad)
+    return GimbalAttitude(received_s, device_id, roll, pitch, yaw_earth, yaw_body, earth, flags)

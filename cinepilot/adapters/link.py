@@ -169,17 +169,25 @@ class VehicleLink(abc.ABC):
     ) -> CameraResult:
         """Zoom to a focal length and focus at a distance on the MAVLink camera."""
 
-    @abc.abstractmethod
     async def command(
         self,
         command_id: int,
         params: Sequence[float] = (),
         target_component: int | None = None,
     ) -> CommandResult:
-        """COMMAND_LONG with retries; the final COMMAND_ACK as a result.
+        """COMMAND_LONG with retries (to the autopilot unless ``target_component`` is
+        given); the final COMMAND_ACK as a result.
 
         Raises :class:`CommandTimeoutError` when no ack arrives after every retry.
         """
+        component = self.settings.target_component if target_component is None else target_component
+        return await self._command_to(command_id, params, component)
+
+    @abc.abstractmethod
+    async def _command_to(
+        self, command_id: int, params: Sequence[float], component: int
+    ) -> CommandResult:
+        """:meth:`command` to ``component``, the backend's own way."""
 
     @abc.abstractmethod
     async def arm(self) -> CommandResult: ...

@@ -342,14 +342,10 @@ class MavlinkLink(LinkBackend):
         await asyncio.gather(*(one(*r) for r in requests))
 
     # ---------------------------------------------------------------- commands
-    async def command(
-        self,
-        command_id: int,
-        params: Sequence[float] = (),
-        target_component: int | None = None,
+    async def _command_to(
+        self, command_id: int, params: Sequence[float], component: int
     ) -> CommandResult:
-        comp = self.settings.target_component if target_component is None else target_component
-        return await self._command(command_id, params, comp, self.settings.command_retries)
+        return await self._command(command_id, params, component, self.settings.command_retries)
 
     async def _command(
         self,

@@ -390,18 +390,14 @@ class MavsdkLink(LinkBackend):
             self._bump("acks_received")
 
     # ---------------------------------------------------------------- commands
-    async def command(
-        self,
-        command_id: int,
-        params: Sequence[float] = (),
-        target_component: int | None = None,
+    async def _command_to(
+        self, command_id: int, params: Sequence[float], comp: int
     ) -> CommandResult:
         """COMMAND_LONG through MAVSDK's MavlinkDirect, which retries and waits."""
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectError, MavlinkMessage
 
         direct = self._plugin("direct")
         s = self.settings
-        comp = s.target_component if target_component is None else target_component
         name = _command_name(command_id)
         p = self._command_params(name, params)
         fields = {
@@ -474,24 +470,20 @@ class MavsdkLink(LinkBackend):
     async def take_gimbal_control(self) -> CommandResult:
         from mavsdk.asyncio.plugins.gimbal import ControlMode
 
-        gimbal = self._plugin("gimbal")
-        self._bump("gimbal_commands_sent")
-        gid = self._gimbal_id
-        return await self._plugin_call(
-            _MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-            self.settings.target_component,
-            lambda: gimbal.take_control(gid, ControlMode.PRIMARY),
-            (float(gid),),
-        )
+        return await self._configure_gimbal(lambda g, gid: g.take_control(gid, ControlMode.PRIMARY))
 
     async def release_gimbal_control(self) -> CommandResult:
+        return await self._configure_gimbal(lambda g, gid: g.release_control(gid))
+
+    async def _configure_gimbal(self, call: Callable[[Any, int], Any]) -> CommandResult:
+        """A gimbal plugin call on the current gimbal, reported as DO_GIMBAL_MANAGER_CONFIGURE."""
         gimbal = self._plugin("gimbal")
         self._bump("gimbal_commands_sent")
         gid = self._gimbal_id
         return await self._plugin_call(
             _MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
             self.settings.target_component,
-            lambda: gimbal.release_control(gid),
+            lambda: call(gimbal, gid),
             (float(gid),),
         )
 
