@@ -33,30 +33,25 @@ from cinepilot.adapters.vehicle import (
     GlobalPosition,
     LinkSettings,
     LinkSettingsError,
-    LocalPositionNed,
     MissingTelemetryError,
     SysStatus,
     VehicleTelemetry,
     arming_readiness,
     decode_flight_mode,
 )
-
-PREARM = 0x10000000
+from tests.test_readiness import PREARM, telemetry
 
 
 def ready_telemetry(**changes: object) -> VehicleTelemetry:
-    """What both firmwares report once they can arm (ArduPilot's EKF flags 0x33f)."""
-    base = VehicleTelemetry(
-        now_s=100.0,
-        heartbeat_s=99.5,
-        local_position=LocalPositionNed(99.9, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-        sys_status=SysStatus(99.5, PREARM, PREARM, PREARM),
-        ekf=EkfStatus(99.5, 0x33F),
-        home=GeoPoint(99.0, 47.0, 8.0, 500.0),
-        global_position=GlobalPosition(99.9, 47.1, 8.2, 510.0, 10.0, None),
-        attitude=AttitudeEuler(99.9, 0.0, 0.0, math.pi / 2, 0.0),
-    )
-    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+    """What both firmwares report once they can arm (test_readiness's ArduPilot snapshot,
+    with the pre-arm checks passing and a home, a global position and an attitude)."""
+    ready: dict[str, object] = {
+        "sys_status": SysStatus(99.5, PREARM, PREARM, PREARM),
+        "home": GeoPoint(99.0, 47.0, 8.0, 500.0),
+        "global_position": GlobalPosition(99.9, 47.1, 8.2, 510.0, 10.0, None),
+        "attitude": AttitudeEuler(99.9, 0.0, 0.0, math.pi / 2, 0.0),
+    }
+    return telemetry(**{**ready, **changes})
 
 
 # ---------------------------------------------------------------------- the registry
