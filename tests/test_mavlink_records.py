@@ -17,8 +17,16 @@ from cinepilot.adapters.telemetry import LandedState
 
 
 def decode(msg: mav.MAVLink_message, component: int = 1) -> Any:
-    _field, decoder = records.RECORDS[msg.get_type()]
-    return decoder(msg.to_dict(), 10.0, component)
+    """``msg`` as the link receives it (packed by a sender, parsed back), then decoded."""
+    sent = msg.pack(mav.MAVLink(None, srcSystem=1, srcComponent=component))
+    received = mav.MAVLink(None).decode(bytearray(sent))
+    _field, decoder = records.RECORDS[received.get_type()]
+    return decoder(received.to_dict(), 10.0, component)
+
+
+def chars(text: str, size: int = 32) -> list[int]:
+    """A uint8_t[size] char array as a sender fills it."""
+    return list(text.encode()) + [0] * (size - len(text))
 
 
 def test_every_record_names_a_telemetry_field() -> None:
@@ -58,8 +66,10 @@ def test_home_landed_state_and_camera() -> None:
     assert home.altitude_amsl_m == pytest.approx(584.0)
     assert decode(mav.MAVLink_extended_sys_state_message(0, 2)) is LandedState.IN_AIR
     assert decode(mav.MAVLink_extended_sys_state_message(0, 9)) is LandedState.UNDEFINED
-    cam = decode(mav.MAVLink_camera_information_message(0, b"Sony", b"A7", 1, 50.0, 36.0, 24.0,
-                                                        1920, 1080, 0, 0, 0, b""), 100)  # fmt: skip
+    info = mav.MAVLink_camera_information_message(
+        0, chars("Sony"), chars("A7"), 1, 50.0, 36.0, 24.0, 1920, 1080, 0, 0, 0, b""
+    )
+    cam = decode(info, 100)
     assert cam.component_id == 100 and cam.vendor_name == "Sony"
     assert cam.resolution_px == (1920, 1080)
 
@@ -68,3 +78,15 @@ def test_text_reads_every_form_of_a_char_array() -> None:
     assert records.text("PreArm: GPS\0junk") == "PreArm: GPS"
     assert records.text(b"Arm: x\0\0") == "Arm: x"
     assert records.text([80, 88, 52, 0, 65]) == "PX4"
+
+
+def test_readiness_reports_from_either_backend() -> None:
+    prearm = 0x10000000
+    status = mav.MAVLink_sys_status_message(prearm, prearm, prearm, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    st = decode(status)
+    assert (st.present, st.enabled, st.health) == (prearm, prearm, prearm)
+    ekf = decode(mav.MAVLink_ekf_status_report_message(0x33F, 0, 0, 0, 0, 0))
+    assert ekf.flags == 0x33F
+    # MAVSDK's MavlinkDirect JSON: the same names, a field it leaves out reads as 0.
+    _field, decoder = records.RECORDS["SYS_STATUS"]
+    assert decoder({"onboard_control_sensors_health": prearm}, 1.0, 1).health == prearm
