@@ -21,6 +21,7 @@ from cinepilot.adapters.autopilot import (
     autopilot_profile,
     profile_for_heartbeat,
 )
+from cinepilot.adapters.autopilot.profile import guided_limits_of
 from cinepilot.adapters.autopilot.px4 import px4_custom_mode
 from cinepilot.adapters.vehicle import (
     GUIDED_LIMIT_PARAMETERS,
@@ -225,6 +226,8 @@ def test_guided_limits_are_the_profiles() -> None:
             "climb_rate",
             "descent_rate",
         ]
+    with pytest.raises(ValueError, match="5 parameters"):
+        guided_limits_of(("MPC_ACC_HOR",), 1.0)
     name, scale, _limit = ARDUPILOT.guided_limits[2]
     assert (name, scale) == ("WPNAV_SPEED", 0.01)  # cm/s
     assert PX4.guided_limits[0].parameter == "MPC_ACC_HOR" and PX4.guided_limits[0].scale == 1.0

@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 from cinepilot.adapters.autopilot.profile import (
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     AutopilotProfile,
-    AutostartStep,
     GuidedLimit,
     ReportFrame,
     TakeoffCommand,
+    guided_limits_of,
 )
 from cinepilot.adapters.gimbal_frames import GimbalReportFrame
 from cinepilot.adapters.telemetry import AutopilotFlavour, FlightMode, VehicleTelemetry
@@ -43,12 +43,8 @@ EKF_UNINITIALIZED = 1024
 
 #: GUIDED position targets are shaped with these (kinematic shaping: a faster plan is
 #: followed late); the values are in cm, cm/s and cm/s^2.
-ARDUPILOT_GUIDED_LIMITS = (
-    GuidedLimit("WPNAV_ACCEL", 0.01, "horizontal_acceleration"),
-    GuidedLimit("WPNAV_ACCEL_Z", 0.01, "vertical_acceleration"),
-    GuidedLimit("WPNAV_SPEED", 0.01, "horizontal_speed"),
-    GuidedLimit("WPNAV_SPEED_UP", 0.01, "climb_rate"),
-    GuidedLimit("WPNAV_SPEED_DN", 0.01, "descent_rate"),
+ARDUPILOT_GUIDED_LIMITS = guided_limits_of(
+    ("WPNAV_ACCEL", "WPNAV_ACCEL_Z", "WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN"), 0.01
 )
 
 
@@ -67,20 +63,12 @@ class ArduPilotProfile(AutopilotProfile):
     guided_mode_params: tuple[int, ...] = (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED_MODE)
     guided_mode_name: str = "GUIDED"
     land_mode_params: tuple[int, ...] = (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_LAND_MODE)
-    streams_before_guided: bool = False
-    takeover_lockout_s: float = 5.0
-    autostart_order: tuple[AutostartStep, ...] = (
-        AutostartStep.GUIDED,
-        AutostartStep.ARM,
-        AutostartStep.TAKEOFF,
-        AutostartStep.CLIMB,
-    )
-    guided_settle_s: float = 0.0
     guided_limits: tuple[GuidedLimit, ...] = field(default=ARDUPILOT_GUIDED_LIMITS)
+    # Where ArduCopter differs from the interface's defaults: its servo mount, and the
+    # pre-arm bit that counts only with ARMING_CHECK on.
     servo_mount_first_order: bool = True
     unread_mount_frame: GimbalReportFrame = GimbalReportFrame.BODY
     prearm_bit_only_when_enabled: bool = True
-    needs_home_to_arm: bool = False
 
     def decode_mode(self, custom_mode: int) -> FlightMode:
         return _ARDUCOPTER_MODES.get(custom_mode, FlightMode.OTHER)

@@ -60,13 +60,44 @@ class AutostartStep(enum.Enum):
     CLIMB = "climb"  # wait until the vehicle reached its takeoff altitude
 
 
+#: The autostart when the guided mode is entered on the ground, before arming.
+GUIDED_FIRST = (AutostartStep.GUIDED, AutostartStep.ARM, AutostartStep.TAKEOFF, AutostartStep.CLIMB)
+#: The autostart when the guided mode is entered once the takeoff altitude is reached.
+GUIDED_WHEN_AIRBORNE = (
+    AutostartStep.ARM,
+    AutostartStep.TAKEOFF,
+    AutostartStep.CLIMB,
+    AutostartStep.GUIDED,
+)
+
+
 class GuidedLimit(NamedTuple):
     """A limit of the guided controller: its parameter, the scale of its value to SI, and
-    which of the plan's limits it bounds (``horizontal_acceleration``, ``climb_rate``, ...)."""
+    which of the plan's limits it bounds (one of :data:`GUIDED_LIMIT_KINDS`)."""
 
     parameter: str
     scale: float
     limit: str
+
+
+#: The plan's limits a guided controller's parameters are checked against, in this order.
+GUIDED_LIMIT_KINDS = (
+    "horizontal_acceleration",
+    "vertical_acceleration",
+    "horizontal_speed",
+    "climb_rate",
+    "descent_rate",
+)
+
+
+def guided_limits_of(parameters: tuple[str, ...], scale: float) -> tuple[GuidedLimit, ...]:
+    """The firmware's parameter for each of :data:`GUIDED_LIMIT_KINDS`, in that order, all
+    with the same ``scale`` to SI."""
+    if len(parameters) != len(GUIDED_LIMIT_KINDS):
+        raise ValueError(f"guided limits: {len(GUIDED_LIMIT_KINDS)} parameters, got {parameters}")
+    return tuple(
+        GuidedLimit(p, scale, k) for p, k in zip(parameters, GUIDED_LIMIT_KINDS, strict=True)
+    )
 
 
 @dataclass(frozen=True)
@@ -110,29 +141,31 @@ class AutopilotProfile(abc.ABC):
     guided_mode_name: str
     #: DO_SET_MODE params of the mode that lands where the vehicle is.
     land_mode_params: tuple[int, ...]
-    #: The guided mode is accepted only while setpoints already stream (and they must
-    #: keep streaming): stream them from READY on, before the switch.
-    streams_before_guided: bool
-    #: After the pilot left the guided mode, no setpoints stream for this long (s), so a
-    #: firmware that re-enters its guided mode on a stream is not pulled back into it.
-    takeover_lockout_s: float
-    #: The order of the autostart; a GUIDED after CLIMB waits ``guided_settle_s`` first.
-    autostart_order: tuple[AutostartStep, ...]
-    #: Setpoints stream this long (s) before a guided switch made after the climb.
-    guided_settle_s: float
     #: The guided controller's own limits, read from its parameters.
     guided_limits: tuple[GuidedLimit, ...]
+    # The rules below default to an autopilot that flies external setpoints whenever
+    # they come and reports by the MAVLink book; a firmware states where it differs.
+    #: The guided mode is accepted only while setpoints already stream (and they must
+    #: keep streaming): stream them from READY on, before the switch.
+    streams_before_guided: bool = False
+    #: After the pilot left the guided mode, no setpoints stream for this long (s), so a
+    #: firmware that re-enters its guided mode on a stream is not pulled back into it.
+    takeover_lockout_s: float = 5.0
+    #: The order of the autostart; a GUIDED after CLIMB waits ``guided_settle_s`` first.
+    autostart_order: tuple[AutostartStep, ...] = GUIDED_FIRST
+    #: Setpoints stream this long (s) before a guided switch made after the climb.
+    guided_settle_s: float = 0.0
     #: The firmware's servo mount subtracts the vehicle's lean from a target only to first
     #: order: a body-frame mount then gets targets pre-compensated for the lean.
-    servo_mount_first_order: bool
+    servo_mount_first_order: bool = False
     #: The frame assumed for a mount on the autopilot's own component whose parameters
     #: cannot be read (the MAVSDK backend never reads them).
-    unread_mount_frame: GimbalReportFrame
+    unread_mount_frame: GimbalReportFrame = GimbalReportFrame.PROTOCOL
     #: The pre-arm bit must be healthy only where SYS_STATUS marks it enabled (ArduPilot,
     #: ARMING_CHECK on); False: always (PX4 sets only the health bit).
-    prearm_bit_only_when_enabled: bool
+    prearm_bit_only_when_enabled: bool = False
     #: Arming waits for a home and a global position (the takeoff needs them).
-    needs_home_to_arm: bool
+    needs_home_to_arm: bool = False
 
     @property
     def name(self) -> str:

@@ -8,12 +8,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from cinepilot.adapters.autopilot.profile import (
+    GUIDED_WHEN_AIRBORNE,
     MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     AutopilotProfile,
     AutostartStep,
     GuidedLimit,
     ReportFrame,
     TakeoffCommand,
+    guided_limits_of,
 )
 from cinepilot.adapters.errors import MissingTelemetryError
 from cinepilot.adapters.gimbal_frames import GimbalReportFrame
@@ -36,12 +38,8 @@ _PX4_MANUAL_MAIN = {1, 2, 3, 5, 7, 8}  # MANUAL ALTCTL POSCTL ACRO STABILIZED RA
 _INT_PARAM_TYPES = frozenset({1, 2, 3, 4, 5, 6})
 
 #: Offboard position control is limited by these (SI units already).
-PX4_GUIDED_LIMITS = (
-    GuidedLimit("MPC_ACC_HOR", 1.0, "horizontal_acceleration"),
-    GuidedLimit("MPC_ACC_UP_MAX", 1.0, "vertical_acceleration"),
-    GuidedLimit("MPC_XY_VEL_MAX", 1.0, "horizontal_speed"),
-    GuidedLimit("MPC_Z_VEL_MAX_UP", 1.0, "climb_rate"),
-    GuidedLimit("MPC_Z_VEL_MAX_DN", 1.0, "descent_rate"),
+PX4_GUIDED_LIMITS = guided_limits_of(
+    ("MPC_ACC_HOR", "MPC_ACC_UP_MAX", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN"), 1.0
 )
 
 
@@ -69,20 +67,12 @@ class Px4Profile(AutopilotProfile):
         PX4_MAIN_AUTO,
         PX4_SUB_AUTO_LAND,
     )
-    streams_before_guided: bool = True
-    takeover_lockout_s: float = 5.0
-    autostart_order: tuple[AutostartStep, ...] = (
-        AutostartStep.ARM,
-        AutostartStep.TAKEOFF,
-        AutostartStep.CLIMB,
-        AutostartStep.GUIDED,
-    )
-    guided_settle_s: float = 1.5
     guided_limits: tuple[GuidedLimit, ...] = field(default=PX4_GUIDED_LIMITS)
-    servo_mount_first_order: bool = False
-    # PX4's gimbal manager reports the commanded earth attitude.
-    unread_mount_frame: GimbalReportFrame = GimbalReportFrame.PROTOCOL
-    prearm_bit_only_when_enabled: bool = False
+    # Where PX4 differs from the interface's defaults: OFFBOARD on a live stream, entered
+    # once airborne, and a takeoff that needs home and a global position.
+    streams_before_guided: bool = True
+    autostart_order: tuple[AutostartStep, ...] = GUIDED_WHEN_AIRBORNE
+    guided_settle_s: float = 1.5
     needs_home_to_arm: bool = True
 
     def decode_mode(self, custom_mode: int) -> FlightMode:
