@@ -289,16 +289,9 @@ class MavsdkLink(LinkBackend):
         )
 
     def _on_position(self, p: Any, now: float) -> None:
-        self._set(
-            global_position=GlobalPosition(
-                received_s=now,
-                latitude_deg=p.latitude_deg,
-                longitude_deg=p.longitude_deg,
-                altitude_amsl_m=p.absolute_altitude_m,
-                relative_altitude_m=p.relative_altitude_m,
-                heading_rad=None,
-            )
-        )
+        # Latitude, longitude, altitude AMSL and above home; MAVSDK's Position has no heading.
+        where = (p.latitude_deg, p.longitude_deg, p.absolute_altitude_m, p.relative_altitude_m)
+        self._set(global_position=GlobalPosition(now, *where, heading_rad=None))
 
     def _on_home(self, h: Any, now: float) -> None:
         self._set(home=GeoPoint(now, h.latitude_deg, h.longitude_deg, h.absolute_altitude_m))
