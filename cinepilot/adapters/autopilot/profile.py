@@ -15,8 +15,9 @@ What a profile answers, and who asks:
   left the guided mode, setpoints stop for this long so they cannot pull the vehicle back)
   and :meth:`~AutopilotProfile.should_prestream`; the daemon;
 - the autostart: ``autostart_order`` (the order of guided switch, arm, takeoff and the climb
-  wait) and ``guided_settle_s`` (how long setpoints stream before a guided switch that comes
-  after the climb); the daemon;
+  wait; ``autostart_before_climb`` / ``autostart_after_climb`` split it at the climb) and
+  ``guided_settle_s`` (how long setpoints stream before a guided switch that comes after
+  the climb); the daemon;
 - arming: :meth:`~AutopilotProfile.arming_readiness`, read the way the firmware reports it;
   the daemon;
 - the guided controller's own limits: ``guided_limits`` (parameter, scale to SI, limit); the
@@ -29,7 +30,11 @@ What a profile answers, and who asks:
 - the takeoff: :meth:`~AutopilotProfile.takeoff_command` (MAV_CMD_NAV_TAKEOFF params and
   whether they go as COMMAND_INT in the global frame); the pymavlink link.
 
-A profile holds no state and does no I/O; a changed rule is a ``dataclasses.replace`` of it.
+The rules default to an autopilot that flies external setpoints whenever they come and
+reports by the MAVLink book; a firmware's profile states only where it differs. A link's
+``profile`` is the heard autopilot's (the configured one before the first HEARTBEAT);
+``LinkSettings.profile`` is the configured one. A profile holds no state and does no I/O;
+a changed rule is a ``dataclasses.replace`` of it.
 """
 
 from __future__ import annotations
