@@ -60,15 +60,17 @@ def pytest_configure(config: pytest.Config) -> None:
 #: Every test module is named here once: a new module must choose its layer.
 LAYERS: dict[str, str] = {
     **dict.fromkeys(
-        ("test_commands_safety", "test_config", "test_console_view", "test_costs",
-         "test_estimation", "test_fuzz_config", "test_fuzz_inputs", "test_geodesy",
-         "test_geometry", "test_lens_sim", "test_motion", "test_optics", "test_presets",
-         "test_renderer", "test_scene", "test_shots", "test_tracks"),
+        ("test_autopilot_profile", "test_commands_safety", "test_config",
+         "test_console_view", "test_costs", "test_estimation", "test_fuzz_config",
+         "test_fuzz_inputs", "test_geodesy", "test_geometry", "test_gimbal_frames",
+         "test_lens_sim", "test_mavlink_records", "test_motion", "test_optics",
+         "test_presets", "test_renderer", "test_scene", "test_shots", "test_tracks"),
         "unit",
     ),
     **dict.fromkeys(
         ("test_closed_loop", "test_console_api", "test_console_listen", "test_console_secure",
-         "test_daemon_bus", "test_daemon_faults", "test_foxglove", "test_mpc",
+         "test_daemon_bus", "test_daemon_faults", "test_foxglove", "test_link_backend",
+         "test_mpc",
          "test_offline_loop", "test_readiness", "test_recorder", "test_sdnotify",
          "test_signing_e2e", "test_sitl_mavsdk", "test_sitl_vehicle", "test_solver_code",
          "test_solver_process", "test_systemd_unit", "test_terminal", "test_vehicle_link",
