@@ -16,8 +16,8 @@ from sitl.scene import (
     PersonScript,
     Scene,
     SceneError,
-    _Path,
 )
+from sitl.scene.paths import PersonPath
 
 PARK = Scene("park", seed=0)
 DT_S = 0.05
@@ -126,7 +126,7 @@ def test_other_scenarios() -> None:
 def test_too_tight_a_formation_turn_is_refused() -> None:
     legs = (Leg(1.0, 0.2, math.pi, lateral_m=2.0),)
     with pytest.raises(SceneError, match="too tight"):
-        _Path(PersonScript("x", 1.7, (0.0, 0.0), 0.0, 0.2, legs))
+        PersonPath(PersonScript("x", 1.7, (0.0, 0.0), 0.0, 0.2, legs))
     with pytest.raises(SceneError):
         Leg(0.0, 1.0)
     with pytest.raises(SceneError):
