@@ -10,7 +10,6 @@ raised: a lens controller must not stop over one bad message.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections import Counter
 from collections.abc import Callable
 
@@ -22,6 +21,7 @@ from cinepilot.adapters.zenoh_session import (
 )
 from cinepilot.messages.lens import MessageError, encode, parse_lens_command
 from sitl.lens import LensSim
+from sitl.pacing import check_node_settings, run_paced
 from sitl.vehicle import MonotonicClock
 
 DEFAULT_PREFIX = "cinepilot/sim"
@@ -49,10 +49,7 @@ class LensNode:
         clock: Callable[[], float] | None = None,
         queue_size: int = 64,
     ) -> None:
-        if not rate_hz > 0.0:
-            raise LensNodeError(f"rate_hz must be > 0, got {rate_hz}")
-        if not prefix or prefix.startswith("/") or prefix.endswith("/"):
-            raise LensNodeError(f"prefix {prefix!r} must be a non-empty key without edge '/'")
+        check_node_settings(rate_hz, prefix, LensNodeError)
         self.session = session
         self.sim = sim
         self.command_key = f"{prefix}/lens/command"
@@ -75,23 +72,17 @@ class LensNode:
         publisher = self.session.declare_publisher(self.state_key)
         subscriber = declare_bridged_subscriber(self.session, self.command_key, bridge)
         consumer = asyncio.create_task(self._consume(bridge), name="lens-commands")
-        period_s = 1.0 / self.rate_hz
+
+        def publish() -> None:
+            now_s = self._advance()
+            if not self.sim.silent:
+                publisher.put(encode(self.sim.state(stamp_s=now_s)))
+                self.states_published += 1
+
         try:
             self._last_s = self.clock()
             self.ready.set()
-            next_tick = loop.time()
-            while not stop.is_set():
-                now_s = self._advance()
-                if not self.sim.silent:
-                    publisher.put(encode(self.sim.state(stamp_s=now_s)))
-                    self.states_published += 1
-                next_tick += period_s
-                delay = next_tick - loop.time()
-                if delay < 0.0:
-                    # Fell behind (a slow machine): skip the missed ticks, do not burst.
-                    next_tick, delay = loop.time(), 0.0
-                with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(stop.wait(), delay)
+            await run_paced(stop, self.rate_hz, publish)
         finally:
             consumer.cancel()
             await asyncio.gather(consumer, return_exceptions=True)

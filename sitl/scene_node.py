@@ -10,7 +10,6 @@ tick, so a test can inject and then wait on what it receives.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
 from collections import Counter
@@ -21,6 +20,7 @@ import numpy as np
 import zenoh
 
 from cinepilot.estimation.tracks import PositionNed, TargetTrack, encode_track, track_to_dict
+from sitl.pacing import check_node_settings, run_paced
 from sitl.scene import Scene
 from sitl.vehicle import MonotonicClock
 
@@ -57,10 +57,7 @@ class SceneNode:
         rate_hz: float = 10.0,
         clock: Callable[[], float] | None = None,
     ) -> None:
-        if not rate_hz > 0.0:
-            raise SceneNodeError(f"rate_hz must be > 0, got {rate_hz}")
-        if not prefix or prefix.startswith("/") or prefix.endswith("/"):
-            raise SceneNodeError(f"prefix {prefix!r} must be a non-empty key without edge '/'")
+        check_node_settings(rate_hz, prefix, SceneNodeError)
         self.session = session
         self.scene = scene
         self.prefix = prefix
@@ -125,24 +122,18 @@ class SceneNode:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Publish until ``stop`` is set; undeclares the publishers on the way out."""
-        loop = asyncio.get_running_loop()
         publishers = {t: self.session.declare_publisher(self.key(t)) for t in self.scene.target_ids}
-        period_s = 1.0 / self.rate_hz
+        last_s = self.clock()
+
+        def tick() -> None:
+            nonlocal last_s
+            now_s = self.clock()
+            self._tick(publishers, now_s, max(0.0, now_s - last_s))
+            last_s = now_s
+
         try:
             self.ready.set()
-            next_tick = loop.time()
-            last_s = self.clock()
-            while not stop.is_set():
-                now_s = self.clock()
-                self._tick(publishers, now_s, max(0.0, now_s - last_s))
-                last_s = now_s
-                next_tick += period_s
-                delay = next_tick - loop.time()
-                if delay < 0.0:
-                    # Fell behind: skip the missed ticks rather than bursting to catch up.
-                    next_tick, delay = loop.time(), 0.0
-                with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(stop.wait(), delay)
+            await run_paced(stop, self.rate_hz, tick)
         finally:
             for publisher in publishers.values():
                 publisher.undeclare()
