@@ -63,17 +63,9 @@ def find_firmware(kind: str, path: Path | str | None = None) -> Path:
     return folder
 
 
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((_LOOPBACK, port))
-        except OSError:
-            return False
-    return True
-
-
-def _udp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def _port_free(port: int, sock_type: socket.SocketKind) -> bool:
+    """Whether a loopback port of that socket type (TCP or UDP) can be bound now."""
+    with socket.socket(socket.AF_INET, sock_type) as s:
         try:
             s.bind((_LOOPBACK, port))
         except OSError:
@@ -91,9 +83,10 @@ def ports(kind: str, instance: int) -> tuple[int, ...]:
 
 def free_instance(kind: str, first: int = 1, last: int = 30) -> int:
     """An instance number whose ports are all free on 127.0.0.1 (0 is left to users)."""
-    check = _tcp_free if kind == "ardupilot" else _udp_free
+    # ArduPilot's SITL serves MAVLink over TCP, PX4's over UDP.
+    sock_type = socket.SOCK_STREAM if kind == "ardupilot" else socket.SOCK_DGRAM
     for instance in range(first, last + 1):
-        if all(check(p) for p in ports(kind, instance)):
+        if all(_port_free(p, sock_type) for p in ports(kind, instance)):
             return instance
     raise FirmwareError(f"no free {kind} SITL instance in {first}..{last} on {_LOOPBACK}")
 
