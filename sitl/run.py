@@ -20,6 +20,10 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from sitl.vehicle import MockVehicle
 
 
 async def _action_lines(on_action: Callable[[float], None], stop: asyncio.Event) -> None:
@@ -64,7 +68,7 @@ def _stop_event(loop: asyncio.AbstractEventLoop) -> asyncio.Event:
 async def _vehicle(args: argparse.Namespace) -> int:
     from sitl.vehicle import Flavour, MockVehicle, VehicleConfig
 
-    flavour = Flavour.PX4 if args.flavour == "px4" else Flavour.ARDUPILOT
+    flavour = Flavour(args.flavour)
     stop = _stop_event(asyncio.get_running_loop())
     with MockVehicle(VehicleConfig(flavour=flavour, gcs_port=args.gcs_port)) as vehicle:
         print(f"sitl vehicle: {flavour.value} on 127.0.0.1:{vehicle.port} -> {args.gcs_port}",
@@ -92,18 +96,17 @@ async def _vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
-def _vehicle_fault(vehicle: object, kind: str) -> None:
+def _vehicle_fault(vehicle: MockVehicle, kind: str) -> None:
     print(f"sitl vehicle: fault {kind}", flush=True)
     if kind == "heartbeat_loss":
-        vehicle.drop_heartbeats(True)  # type: ignore[attr-defined]
-        asyncio.get_running_loop().call_later(3.0, vehicle.drop_heartbeats, False)  # type: ignore[attr-defined]
+        vehicle.drop_heartbeats(True)
+        asyncio.get_running_loop().call_later(3.0, vehicle.drop_heartbeats, False)
     elif kind == "pilot_takeover":
-        vehicle.pilot_set_mode("LOITER" if vehicle.config.flavour.value == "ardupilot"  # type: ignore[attr-defined]
-                               else "AUTO.LOITER")  # fmt: skip
+        vehicle.pilot_set_mode(vehicle.profile.hold_mode)
     elif kind == "disarm":
-        vehicle.pilot_disarm()  # type: ignore[attr-defined]
+        vehicle.pilot_disarm()
     elif kind == "packet_loss":
-        vehicle.set_packet_loss(0.3, seed=1)  # type: ignore[attr-defined]
+        vehicle.set_packet_loss(0.3, seed=1)
 
 
 async def _world(args: argparse.Namespace) -> int:

@@ -28,6 +28,7 @@ def test_every_flavour_has_its_profile(flavour: Flavour) -> None:
     assert profile.flavour is flavour
     assert profile.initial_mode in profile.modes
     assert profile.land_mode in profile.modes
+    assert profile.hold_mode in profile.modes
     assert set(profile.mode_kinds) <= set(profile.modes)
 
 

@@ -39,6 +39,7 @@ class ArduPilotProfile(FirmwareProfile):
     modes: ClassVar = ARDUPILOT_MODES
     initial_mode = "STABILIZE"
     land_mode = "LAND"
+    hold_mode = "LOITER"
     mode_kinds: ClassVar = {"GUIDED": ModeKind.GUIDED, "LAND": ModeKind.LAND}
     #: Drag-free: ArduPilot's SITL copter tracks the default as closely.
     copter_limits = CopterLimits()

@@ -75,6 +75,7 @@ class FirmwareProfile(abc.ABC):
     modes: ClassVar[Mapping[str, int]]  # name -> HEARTBEAT's custom_mode
     initial_mode: ClassVar[str]
     land_mode: ClassVar[str]  # entered by MAV_CMD_NAV_LAND
+    hold_mode: ClassVar[str]  # the position hold a pilot (or a lost stream) switches to
     mode_kinds: ClassVar[Mapping[str, ModeKind]]  # a mode not listed holds
     #: The copter's response: as that autopilot's SITL vehicle flies.
     copter_limits: ClassVar[CopterLimits]

@@ -41,6 +41,7 @@ class Px4Profile(FirmwareProfile):
     modes: ClassVar = {name: px4_custom_mode(*numbers) for name, numbers in PX4_MODES.items()}
     initial_mode = "POSCTL"
     land_mode = "AUTO.LAND"
+    hold_mode = "AUTO.LOITER"
     mode_kinds: ClassVar = {
         "OFFBOARD": ModeKind.GUIDED,
         "AUTO.LAND": ModeKind.LAND,
@@ -106,7 +107,7 @@ class Px4Profile(FirmwareProfile):
 
     def on_setpoint_age(self, flight: PositionControl, age_s: float) -> None:
         if flight.mode == "OFFBOARD" and age_s > flight.ctx.config.offboard_loss_timeout_s:
-            flight.enter_mode("AUTO.LOITER")
+            flight.enter_mode(self.hold_mode)
 
     def takeoff(self, flight: PositionControl, altitude: float) -> int:
         if not flight.armed:
@@ -121,7 +122,7 @@ class Px4Profile(FirmwareProfile):
         return int(mav.MAV_RESULT_ACCEPTED)
 
     def after_takeoff(self, flight: PositionControl) -> None:
-        flight.enter_mode("AUTO.LOITER")
+        flight.enter_mode(self.hold_mode)
 
     def gimbal_demand(self, command: GimbalCommand) -> GimbalDemand | None:
         # Each axis on its own: an angle where one is set, its rate where one is set.
