@@ -89,3 +89,33 @@ def test_copter_response_is_the_firmwares_sitl_vehicle() -> None:
     assert copter_limits_for(Flavour.PX4) == physics.PX4_SIH_COPTER
     assert copter_limits_for(Flavour.ARDUPILOT) == physics.CopterLimits()
     assert copter_limits_for(Flavour.ARDUPILOT).drag_1_s == 0.0
+
+
+def test_the_services_ask_the_profile_they_are_given() -> None:
+    # The seam a third firmware plugs into: position control with a profile of its own.
+    import socket
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from sitl.vehicle.config import VehicleConfig
+    from sitl.vehicle.context import VehicleContext
+    from sitl.vehicle.link import Link
+    from sitl.vehicle.position import PositionControl
+    from sitl.vehicle.profiles import Px4Profile
+
+    class NeverArms(Px4Profile):
+        land_mode = "AUTO.RTL"
+
+        def arm_refusal(self, flight: PositionControl) -> tuple[int, str] | None:
+            return int(mav.MAV_RESULT_DENIED), "not today"
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        ctx = VehicleContext(VehicleConfig(), NeverArms(), Link(sock, ("127.0.0.1", 9)), 0.0)
+        flight = PositionControl(ctx)
+        assert flight.mode == "POSCTL"
+        assert flight.arm_command([1.0, 0.0]) == mav.MAV_RESULT_DENIED
+        assert not flight.armed
+        assert flight.arm_command([1.0, 21196.0]) == mav.MAV_RESULT_ACCEPTED  # forced
+        assert flight.land_command() == mav.MAV_RESULT_ACCEPTED
+        assert flight.mode == "AUTO.RTL"
