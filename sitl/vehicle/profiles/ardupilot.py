@@ -34,6 +34,9 @@ POSITION_MODES = frozenset({"GUIDED", "LOITER", "BRAKE", "AUTO", "RTL", "POSHOLD
 
 
 class ArduPilotProfile(FirmwareProfile):
+    """ArduCopter: its mode numbers, the EKF's late position, GUIDED's takeoff, the servo
+    mount's command semantics and body-frame report."""
+
     flavour = Flavour.ARDUPILOT
     mav_autopilot = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
     modes: ClassVar = ARDUPILOT_MODES
@@ -43,9 +46,9 @@ class ArduPilotProfile(FirmwareProfile):
     mode_kinds: ClassVar = {"GUIDED": ModeKind.GUIDED, "LAND": ModeKind.LAND}
     #: Drag-free: ArduPilot's SITL copter tracks the default as closely.
     copter_limits = CopterLimits()
-    # ArduPilot sends nothing but HEARTBEAT until asked.
+    # No default streams: ArduPilot sends nothing but HEARTBEAT until asked.
     reports_ekf = True
-    local_position_needs_estimate = True
+    local_position_needs_estimate = True  # none before its EKF uses GPS
     flies_guided_on_ground = False  # GUIDED targets are flown only after a takeoff
     acks_set_mode = True  # with the message id as the command
     # The servo mount reports from the autopilot itself (device id 1).

@@ -36,6 +36,9 @@ PX4_MODES: dict[str, tuple[int, int]] = {
 
 
 class Px4Profile(FirmwareProfile):
+    """PX4: main/sub mode numbers, health checks before arming, OFFBOARD's proof of
+    life and loss, its own takeoff mode, a direct gimbal output reported earth-frame."""
+
     flavour = Flavour.PX4
     mav_autopilot = mav.MAV_AUTOPILOT_PX4
     modes: ClassVar = {name: px4_custom_mode(*numbers) for name, numbers in PX4_MODES.items()}
