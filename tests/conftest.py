@@ -58,32 +58,30 @@ def pytest_configure(config: pytest.Config) -> None:
 #: integration: real sockets, subprocesses, Zenoh sessions, compiled solver code.
 #: system: whole flights (the mock or the firmware), the browser, the offline evaluation.
 #: Every test module is named here once: a new module must choose its layer.
+_LAYER_MODULES = {
+    "unit": """
+    test_autopilot_profile test_commands_safety test_config test_console_view test_costs
+    test_estimation test_fuzz_config test_fuzz_inputs test_geodesy test_geometry
+    test_gimbal_frames test_lens_sim test_mavlink_records test_motion test_optics
+    test_presets test_renderer test_scene test_shots test_sitl_pacing test_sitl_profiles
+    test_tracks
+    """,
+    "integration": """
+    test_closed_loop test_console_api test_console_listen test_console_secure
+    test_daemon_bus test_daemon_faults test_foxglove test_link_backend test_mpc
+    test_offline_loop test_readiness test_recorder test_sdnotify test_signing_e2e
+    test_sitl_firmware_ports test_sitl_mavsdk test_sitl_vehicle test_solver_code
+    test_solver_process test_systemd_unit test_terminal test_vehicle_link
+    test_vehicle_link_mavsdk test_zenoh_nodes test_zenoh_security
+    """,
+    "system": """
+    test_bench_daemon test_chaos test_console_browser test_console_sim test_crash_restart
+    test_evaluate test_firmware test_report test_sim_e2e test_sitl_run
+    """,
+}
 LAYERS: dict[str, str] = {
-    **dict.fromkeys(
-        ("test_autopilot_profile", "test_commands_safety", "test_config",
-         "test_console_view", "test_costs", "test_estimation", "test_fuzz_config",
-         "test_fuzz_inputs", "test_geodesy", "test_geometry", "test_gimbal_frames",
-         "test_lens_sim", "test_mavlink_records", "test_motion", "test_optics",
-         "test_presets", "test_renderer", "test_scene", "test_shots", "test_tracks"),
-        "unit",
-    ),
-    **dict.fromkeys(
-        ("test_closed_loop", "test_console_api", "test_console_listen", "test_console_secure",
-         "test_daemon_bus", "test_daemon_faults", "test_foxglove", "test_link_backend",
-         "test_mpc",
-         "test_offline_loop", "test_readiness", "test_recorder", "test_sdnotify",
-         "test_signing_e2e", "test_sitl_mavsdk", "test_sitl_vehicle", "test_solver_code",
-         "test_solver_process", "test_systemd_unit", "test_terminal", "test_vehicle_link",
-         "test_vehicle_link_mavsdk", "test_zenoh_nodes", "test_zenoh_security"),
-        "integration",
-    ),
-    **dict.fromkeys(
-        ("test_bench_daemon", "test_chaos", "test_console_browser", "test_console_sim",
-         "test_crash_restart", "test_evaluate", "test_firmware", "test_report",
-         "test_sim_e2e", "test_sitl_run"),
-        "system",
-    ),
-}  # fmt: skip
+    module: layer for layer, modules in _LAYER_MODULES.items() for module in modules.split()
+}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
