@@ -132,7 +132,7 @@ def link_gimbal_targets(
     (NaN) in GIMBAL_MANAGER_SET_ATTITUDE
     (:meth:`cinepilot.adapters.mavlink_link.MavlinkLink.set_gimbal`). The mock's ArduPilot
     takes the angles (angles win over rates), its PX4 each axis's angle with no rate
-    (``sitl.vehicle.MockVehicle._set_gimbal``); the yaw is turned into the body frame at
+    (each firmware profile's ``gimbal_demand`` in ``sitl.vehicle.profiles``); the yaw is turned into the body frame at
     every physics step (:func:`gimbal_body_targets`).
     """
     if flavour not in ("ardupilot", "px4"):
