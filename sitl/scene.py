@@ -60,7 +60,7 @@ from types import MappingProxyType
 import numpy as np
 
 from cinepilot.core.geometry import FloatArray, wrap_angle
-from cinepilot.estimation.tracks import PositionNed, TargetTrack
+from cinepilot.messages.targets import PositionNed, TargetTrack
 
 Vec3 = tuple[float, float, float]
 Rgb = tuple[int, int, int]

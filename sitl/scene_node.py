@@ -1,7 +1,7 @@
 """The simulated perception node on Zenoh: noisy tracks of the scene on ``<prefix>/targets/<id>``.
 
 Publishes :meth:`sitl.scene.Scene.observe` at the clock's time, at ``rate_hz``, one key per
-target, encoded with :func:`cinepilot.estimation.tracks.encode_track`. Fault hooks inject
+target, encoded with :func:`cinepilot.messages.targets.encode_track`. Fault hooks inject
 what a real perception node may send (SPEC section 4): a malformed payload, a NaN, a
 future-stamped track, a flood, a target that jumps. One-shot injections go out on the next
 tick, so a test can inject and then wait on what it receives.
@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import zenoh
 
-from cinepilot.estimation.tracks import PositionNed, TargetTrack, encode_track, track_to_dict
+from cinepilot.messages.targets import PositionNed, TargetTrack, encode_track, track_to_dict
 from sitl.scene import Scene
 from sitl.vehicle import MonotonicClock
 

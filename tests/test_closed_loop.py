@@ -21,7 +21,7 @@ from cinepilot.core import model, optics
 from cinepilot.core.camera import project
 from cinepilot.core.geometry import body_to_world, heading_rotation, look_at
 from cinepilot.estimation.tracker import TargetTracker
-from cinepilot.estimation.tracks import PositionNed, TargetTrack
+from cinepilot.messages.targets import PositionNed, TargetTrack
 from cinepilot.shots.references import horizon_reference
 from cinepilot.tools.bench import scene_at
 

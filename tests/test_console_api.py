@@ -16,11 +16,11 @@ from typing import Any
 import aiohttp
 import pytest
 
-from cinepilot.adapters.zenoh_bus import SHOT_VERDICT_SCHEMA
 from cinepilot.adapters.zenoh_session import free_tcp_port
 from cinepilot.config.loader import parse_config
-from cinepilot.console.link import GroundLink, shot_message
+from cinepilot.console.link import GroundLink
 from cinepilot.console.server import ConsoleServer
+from cinepilot.messages.shots import SHOT_VERDICT_SCHEMA, encode_shot_message
 from sitl.system import flying_system, sim_config_text
 
 pytestmark = pytest.mark.timeout(240)
@@ -174,7 +174,7 @@ async def daemon_verdict_on_the_wire(system: Any, link: GroundLink) -> None:
     pub = system.session.declare_publisher(f"{system.daemon.config.key_prefix()}/shot")
     try:
         await system.wait(lambda: pub.matching_status.matching, 5.0, "the daemon's subscription")
-        payload = shot_message(BAD_SHOT)
+        payload = encode_shot_message(BAD_SHOT)
         name = system.daemon.script.name
         pub.put(payload)
         verdict = await asyncio.wait_for(verdicts.get(), 5.0)

@@ -12,11 +12,11 @@ import json
 import time
 from pathlib import Path
 
-from cinepilot.adapters.zenoh_bus import shot_verdict_body
 from cinepilot.adapters.zenoh_session import free_tcp_port
 from cinepilot.config.loader import parse_config
 from cinepilot.console.link import GroundLink
-from cinepilot.estimation.tracks import PositionNed, TargetTrack, encode_track
+from cinepilot.messages.shots import shot_verdict_body
+from cinepilot.messages.targets import PositionNed, TargetTrack, encode_track
 from sitl.system import sim_config_text
 from tests.test_console_api import GOOD_SHOT
 from tests.test_zenoh_security import (  # noqa: F401 - pki is a fixture

@@ -19,7 +19,7 @@ from cinepilot.console.view import (
 )
 from cinepilot.core.camera import CameraModel
 from cinepilot.core.optics import depth_of_field
-from cinepilot.estimation.tracks import PositionNed, TargetTrack
+from cinepilot.messages.targets import PositionNed, TargetTrack
 from sitl.system import sim_config_text
 
 CONFIG = parse_config(sim_config_text(14550, 17447))

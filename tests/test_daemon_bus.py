@@ -13,8 +13,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from cinepilot.adapters.zenoh_bus import SHOT_SCHEMA, STATUS_SCHEMA
+from cinepilot.adapters.zenoh_bus import STATUS_SCHEMA
 from cinepilot.config.shipped import shipped_config_path
+from cinepilot.messages.shots import SHOT_SCHEMA
 from sitl.system import flying_system
 
 pytestmark = pytest.mark.timeout(120)

@@ -18,18 +18,13 @@ from hypothesis import strategies as st
 
 from cinepilot.core.geodesy import GeodeticPosition, LocalTangentPlane
 from cinepilot.core.geometry import rotation_to_quaternion, rpy_to_rotation, wrap_angle
-from cinepilot.estimation.filter import TargetFilter, chi2_cdf, chi2_quantile
+from cinepilot.estimation.chi2 import chi2_cdf, chi2_quantile
+from cinepilot.estimation.filter import TargetFilter
+from cinepilot.estimation.localise import localise_track
 from cinepilot.estimation.settings import TrackerSettings, TrackerSettingsError
 from cinepilot.estimation.tracker import Outcome, TargetTracker, UnknownTargetError
-from cinepilot.estimation.tracks import (
-    SCHEMA_ID,
-    PositionNed,
-    RejectReason,
-    TargetTrack,
-    TrackError,
-    encode_track,
-    localise_track,
-)
+from cinepilot.messages.errors import MessageError, Reason
+from cinepilot.messages.targets import SCHEMA_ID, PositionNed, TargetTrack, encode_track
 
 SIGMA_M = 0.04
 SIGMA_RAD = 0.01
@@ -328,20 +323,20 @@ def message(t: float, **overrides: Any) -> dict[str, Any]:
 @pytest.mark.parametrize(
     ("overrides", "reason"),
     [
-        ({"position": [math.nan, 0.0, 0.0]}, RejectReason.NON_FINITE),
-        ({"position": [math.inf, 0.0, 0.0]}, RejectReason.NON_FINITE),
-        ({"velocity_ned_m_s": [0.0, -math.inf, 0.0]}, RejectReason.NON_FINITE),
-        ({"heading_rad": math.nan}, RejectReason.NON_FINITE),
-        ({"stamp_s": 100.0}, RejectReason.FUTURE),
-        ({"stamp_s": 0.5}, RejectReason.TOO_OLD),
+        ({"position": [math.nan, 0.0, 0.0]}, Reason.NON_FINITE),
+        ({"position": [math.inf, 0.0, 0.0]}, Reason.NON_FINITE),
+        ({"velocity_ned_m_s": [0.0, -math.inf, 0.0]}, Reason.NON_FINITE),
+        ({"heading_rad": math.nan}, Reason.NON_FINITE),
+        ({"stamp_s": 100.0}, Reason.FUTURE),
+        ({"stamp_s": 0.5}, Reason.TOO_OLD),
         (
             {"frame": "wgs84", "position": {"lat_deg": 1, "lon_deg": 2, "alt_m": 3}},
-            RejectReason.NO_ORIGIN,
+            Reason.NO_ORIGIN,
         ),
-        ({"position": [20_000.0, 0.0, 0.0]}, RejectReason.OUT_OF_RANGE),
+        ({"position": [20_000.0, 0.0, 0.0]}, Reason.OUT_OF_RANGE),
     ],
 )
-def test_bad_tracks_never_reach_the_filter(overrides: dict[str, Any], reason: RejectReason) -> None:
+def test_bad_tracks_never_reach_the_filter(overrides: dict[str, Any], reason: Reason) -> None:
     tracker, t = walk_then()
     before = tracker.predict("man", [t + 0.5], now_s=t + 0.1)
     result = tracker.update_payload(message(t + 0.1, **overrides), now_s=t + 0.1)
@@ -355,10 +350,10 @@ def test_raw_payloads_with_nan_literals_are_counted() -> None:
     tracker = TargetTracker()
     raw = encode_track(at(1.0)).replace(b'"stamp_s":1.0', b'"stamp_s":NaN')
     result = tracker.update_payload(raw, now_s=1.0, expected_id="man")
-    assert result.reason is RejectReason.NON_FINITE
+    assert result.reason is Reason.NON_FINITE
     result = tracker.update_payload(encode_track(at(1.0)), now_s=1.0, expected_id="woman")
-    assert result.reason is RejectReason.ID
-    assert tracker.update_payload(b"\x00garbage", now_s=1.0).reason is RejectReason.MALFORMED
+    assert result.reason is Reason.ID
+    assert tracker.update_payload(b"\x00garbage", now_s=1.0).reason is Reason.MALFORMED
     assert tracker.rejects == {"non_finite": 1, "id": 1, "malformed": 1}
     assert tracker.target_ids == ()
 
@@ -408,10 +403,10 @@ def test_too_late_and_duplicate_tracks_are_dropped() -> None:
     tracker, t = walk_then()
     # Still within max_track_age_s of now, but behind the 0.5 s re-filtering window.
     result = tracker.update(at(t - 0.8), now_s=t)
-    assert result.reason is RejectReason.OUT_OF_ORDER
-    assert tracker.update(at(t), now_s=t).reason is RejectReason.DUPLICATE
+    assert result.reason is Reason.OUT_OF_ORDER
+    assert tracker.update(at(t), now_s=t).reason is Reason.DUPLICATE
     # Inside the window, a stamp already fused (27 / 10 Hz exactly, as first sent).
-    assert tracker.update(at(27 / RATE_HZ), now_s=t).reason is RejectReason.DUPLICATE
+    assert tracker.update(at(27 / RATE_HZ), now_s=t).reason is Reason.DUPLICATE
     assert tracker.rejects == {"out_of_order": 1, "duplicate": 2}
 
 
@@ -588,9 +583,9 @@ def test_the_filter_alone_refuses_disorder() -> None:
     f = TargetFilter("man", s)
     lt = localise_track(at(1.0), now_s=1.0, settings=s, plane=None)
     f.update(lt)
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         f.update(replace(lt, stamp_s=0.9))
-    assert info.value.reason is RejectReason.OUT_OF_ORDER
+    assert info.value.reason is Reason.OUT_OF_ORDER
 
 
 # ------------------------------------------------------------------------ math, config

@@ -31,7 +31,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from cinepilot.adapters.zenoh_bus import SHOT_SCHEMA, BusError, ZenohBus, parse_shot_message
+from cinepilot.adapters.zenoh_bus import ZenohBus
 from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.loader import load_config
@@ -41,25 +41,23 @@ from cinepilot.core.geodesy import GeodeticPosition
 from cinepilot.daemon.service import Daemon, DaemonOptions
 from cinepilot.estimation.settings import TrackerSettings
 from cinepilot.estimation.tracker import Outcome, TargetTracker
-from cinepilot.estimation.tracks import (
-    MAX_TRACK_BODY_POINTS,
-    MIN_QUATERNION_NORM,
-    SCHEMA_ID,
-    PositionNed,
-    RejectReason,
-    TargetTrack,
-    TrackError,
-    parse_track,
-)
+from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.lens import (
     LENS_COMMAND_SCHEMA,
     LENS_STATE_SCHEMA,
     LensCommand,
     LensState,
-    MessageError,
-    MessageReason,
     parse_lens_command,
     parse_lens_state,
+)
+from cinepilot.messages.shots import SHOT_SCHEMA, parse_shot_message
+from cinepilot.messages.targets import (
+    MAX_TRACK_BODY_POINTS,
+    MIN_QUATERNION_NORM,
+    SCHEMA_ID,
+    PositionNed,
+    TargetTrack,
+    parse_track,
 )
 from cinepilot.shots.script import MAX_WEIGHT
 
@@ -438,8 +436,8 @@ def must_reject(obj: Any, null_ok: bool = False) -> bool:
 def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
     try:
         track = parse_track(payload, expected_id=expected_id)
-    except TrackError as exc:
-        assert isinstance(exc.reason, RejectReason)
+    except MessageError as exc:
+        assert isinstance(exc.reason, Reason)
         event(f"track rejected: {exc.reason.value}")
         return False
     event("track accepted")
@@ -453,7 +451,7 @@ def parse_lens_checked(payload: Any, command: bool = False) -> bool:
     try:
         message = parse_lens_command(payload) if command else parse_lens_state(payload)
     except MessageError as exc:
-        assert isinstance(exc.reason, MessageReason)
+        assert isinstance(exc.reason, Reason)
         event(f"lens rejected: {exc.reason.value}")
         return False
     event("lens accepted")
@@ -464,7 +462,7 @@ def parse_lens_checked(payload: Any, command: bool = False) -> bool:
 def parse_shot_checked(payload: bytes) -> bool:
     try:
         shots = parse_shot_message(payload)
-    except BusError:
+    except MessageError:
         event("shot rejected: bus")
         return False
     assert isinstance(shots, Mapping)
@@ -524,13 +522,13 @@ def test_track_mutations_as_mapping(obj: Any) -> None:
 def test_track_deep_nesting_and_literals_are_track_errors() -> None:
     # The fuzzers above draw these; pinned here so a regression names itself.
     for raw, reason in (
-        (b"[" * 30_000 + b"]" * 30_000, RejectReason.MALFORMED),
-        (encode({**track_message(), "stamp_s": "@@NAN@@"}), RejectReason.NON_FINITE),
-        (encode({**track_message(), "stamp_s": "@@HUGE@@"}), RejectReason.NON_FINITE),
-        (encode({**track_message(), "stamp_s": 10**400}), RejectReason.NON_FINITE),
-        (encode({**track_message(), "stamp_s": True}), RejectReason.TYPE),
+        (b"[" * 30_000 + b"]" * 30_000, Reason.MALFORMED),
+        (encode({**track_message(), "stamp_s": "@@NAN@@"}), Reason.NON_FINITE),
+        (encode({**track_message(), "stamp_s": "@@HUGE@@"}), Reason.NON_FINITE),
+        (encode({**track_message(), "stamp_s": 10**400}), Reason.NON_FINITE),
+        (encode({**track_message(), "stamp_s": True}), Reason.TYPE),
     ):
-        with pytest.raises(TrackError) as info:
+        with pytest.raises(MessageError) as info:
             parse_track(raw)
         assert info.value.reason is reason, raw[:80]
 
@@ -616,7 +614,7 @@ def test_valid_shot_message_is_accepted() -> None:
 
 
 def test_shot_deep_nesting_is_a_bus_error() -> None:
-    with pytest.raises(BusError):
+    with pytest.raises(MessageError):
         parse_shot_message(b"[" * 100_000 + b"]" * 100_000)
 
 
@@ -665,7 +663,7 @@ class TrackerMachine(RuleBasedStateMachine):
         result = self.tracker.update_payload(payload, self.now_s, expected_id=key_id)
         try:
             parse_track(payload, expected_id=key_id)
-        except TrackError as exc:
+        except MessageError as exc:
             # What the parser refuses, the tracker refuses for the same reason.
             assert result.outcome is Outcome.REJECTED
             assert result.reason is exc.reason

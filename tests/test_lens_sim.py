@@ -13,13 +13,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cinepilot.control.settings import Bounds, LensLimits
+from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.lens import (
     LENS_COMMAND_SCHEMA,
     LENS_STATE_SCHEMA,
     LensCommand,
     LensState,
-    MessageError,
-    MessageReason,
     encode,
     parse_lens_command,
     parse_lens_state,
@@ -76,17 +75,17 @@ def test_integers_are_numbers() -> None:
 STATE_FIELDS = ("stamp_s", "focal_length_mm", "focus_distance_m", "f_number")
 COMMAND_FIELDS = (*STATE_FIELDS, "focal_rate_mm_s", "focus_rate_m_s", "f_number_rate_1_s")
 bad_numbers = st.one_of(
-    st.booleans().map(lambda b: (b, MessageReason.TYPE)),
-    st.text(max_size=5).map(lambda s: (s, MessageReason.TYPE)),
-    st.none().map(lambda n: (n, MessageReason.TYPE)),
-    st.lists(st.floats(allow_nan=False), max_size=3).map(lambda v: (v, MessageReason.TYPE)),
-    st.sampled_from([math.nan, math.inf, -math.inf]).map(lambda v: (v, MessageReason.NON_FINITE)),
-    st.just((10**400, MessageReason.NON_FINITE)),
+    st.booleans().map(lambda b: (b, Reason.TYPE)),
+    st.text(max_size=5).map(lambda s: (s, Reason.TYPE)),
+    st.none().map(lambda n: (n, Reason.TYPE)),
+    st.lists(st.floats(allow_nan=False), max_size=3).map(lambda v: (v, Reason.TYPE)),
+    st.sampled_from([math.nan, math.inf, -math.inf]).map(lambda v: (v, Reason.NON_FINITE)),
+    st.just((10**400, Reason.NON_FINITE)),
 )
 
 
 @given(st.sampled_from(STATE_FIELDS), bad_numbers)
-def test_state_rejects_bad_numbers(name: str, bad: tuple[Any, MessageReason]) -> None:
+def test_state_rejects_bad_numbers(name: str, bad: tuple[Any, Reason]) -> None:
     value, reason = bad
     with pytest.raises(MessageError) as info:
         parse_lens_state(state_message(**{name: value}))
@@ -94,7 +93,7 @@ def test_state_rejects_bad_numbers(name: str, bad: tuple[Any, MessageReason]) ->
 
 
 @given(st.sampled_from(COMMAND_FIELDS), bad_numbers)
-def test_command_rejects_bad_numbers(name: str, bad: tuple[Any, MessageReason]) -> None:
+def test_command_rejects_bad_numbers(name: str, bad: tuple[Any, Reason]) -> None:
     value, reason = bad
     with pytest.raises(MessageError) as info:
         parse_lens_command(command_message(**{name: value}))
@@ -109,7 +108,7 @@ def test_non_positive_lens_values_rejected(name: str, value: float) -> None:
     for parse, msg in ((parse_lens_state, state_message), (parse_lens_command, command_message)):
         with pytest.raises(MessageError) as info:
             parse(msg(**{name: value}))
-        assert info.value.reason is MessageReason.OUT_OF_RANGE
+        assert info.value.reason is Reason.OUT_OF_RANGE
 
 
 def test_negative_stamp_rejected_zero_allowed() -> None:
@@ -122,24 +121,24 @@ def test_negative_stamp_rejected_zero_allowed() -> None:
 def test_unknown_fields_rejected(key: str) -> None:
     with pytest.raises(MessageError) as info:
         parse_lens_command(command_message(**{key: 1.0}))
-    assert info.value.reason is MessageReason.UNKNOWN_FIELD
+    assert info.value.reason is Reason.UNKNOWN_FIELD
 
 
 @pytest.mark.parametrize(
     ("payload", "reason"),
     [
-        (b"\xff\xfe", MessageReason.MALFORMED),
-        (b"{", MessageReason.MALFORMED),
-        (b"", MessageReason.MALFORMED),
-        (b"[1, 2]", MessageReason.NOT_OBJECT),
-        (b"3", MessageReason.NOT_OBJECT),
-        (b'{"schema": "cinepilot/lens_state/1", "schema": "x"}', MessageReason.MALFORMED),
-        (b'{"stamp_s": 1}', MessageReason.SCHEMA),
-        (b" " * 5000, MessageReason.MALFORMED),
-        (b"[" * 1500 + b"]" * 1500, MessageReason.MALFORMED),
+        (b"\xff\xfe", Reason.MALFORMED),
+        (b"{", Reason.MALFORMED),
+        (b"", Reason.MALFORMED),
+        (b"[1, 2]", Reason.NOT_OBJECT),
+        (b"3", Reason.NOT_OBJECT),
+        (b'{"schema": "cinepilot/lens_state/1", "schema": "x"}', Reason.MALFORMED),
+        (b'{"stamp_s": 1}', Reason.SCHEMA),
+        (b" " * 5000, Reason.MALFORMED),
+        (b"[" * 1500 + b"]" * 1500, Reason.MALFORMED),
     ],
 )
-def test_bad_payloads_rejected(payload: bytes, reason: MessageReason) -> None:
+def test_bad_payloads_rejected(payload: bytes, reason: Reason) -> None:
     with pytest.raises(MessageError) as info:
         parse_lens_state(payload)
     assert info.value.reason is reason
@@ -150,16 +149,16 @@ def test_nan_literal_and_schema_mix_ups_rejected() -> None:
     assert "NaN" in text
     with pytest.raises(MessageError) as info:
         parse_lens_state(text)
-    assert info.value.reason is MessageReason.NON_FINITE
+    assert info.value.reason is Reason.NON_FINITE
     with pytest.raises(MessageError) as info:
         parse_lens_state(command_message())  # a command is not a state
-    assert info.value.reason in (MessageReason.UNKNOWN_FIELD, MessageReason.SCHEMA)
+    assert info.value.reason in (Reason.UNKNOWN_FIELD, Reason.SCHEMA)
     with pytest.raises(MessageError) as info:
         parse_lens_command(state_message(schema=LENS_COMMAND_SCHEMA))
-    assert info.value.reason is MessageReason.MISSING_FIELD
+    assert info.value.reason is Reason.MISSING_FIELD
     with pytest.raises(MessageError) as info:
         parse_lens_state(state_message(schema="cinepilot/lens_state/2"))
-    assert info.value.reason is MessageReason.SCHEMA
+    assert info.value.reason is Reason.SCHEMA
 
 
 @settings(max_examples=200)

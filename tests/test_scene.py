@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cinepilot.core.geometry import wrap_angle
-from cinepilot.estimation.tracks import encode_track, parse_track
+from cinepilot.messages.targets import encode_track, parse_track
 from sitl.scene import (
     SCENARIOS,
     Leg,

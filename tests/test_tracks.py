@@ -14,15 +14,14 @@ from hypothesis import strategies as st
 
 from cinepilot.core.geodesy import GeodeticPosition, LocalTangentPlane
 from cinepilot.core.geometry import rotation_to_quaternion, rpy_to_rotation
+from cinepilot.estimation.localise import localise_track
 from cinepilot.estimation.settings import TrackerSettings
-from cinepilot.estimation.tracks import (
+from cinepilot.messages.errors import MessageError, Reason
+from cinepilot.messages.targets import (
     SCHEMA_ID,
     PositionNed,
-    RejectReason,
     TargetTrack,
-    TrackError,
     encode_track,
-    localise_track,
     parse_track,
     track_to_dict,
 )
@@ -60,8 +59,8 @@ def wgs84_message(**overrides: Any) -> dict[str, Any]:
     return msg
 
 
-def reason_of(payload: Any, **kwargs: Any) -> RejectReason:
-    with pytest.raises(TrackError) as info:
+def reason_of(payload: Any, **kwargs: Any) -> Reason:
+    with pytest.raises(MessageError) as info:
         parse_track(payload, **kwargs)
     return info.value.reason
 
@@ -111,126 +110,126 @@ def test_encode_parse_round_trip() -> None:
         }
 
 
-BAD_MESSAGES: list[tuple[str, Any, RejectReason]] = [
-    ("unknown field", ned_message(colour="red"), RejectReason.UNKNOWN_FIELD),
-    ("no schema", {k: v for k, v in ned_message().items() if k != "schema"}, RejectReason.SCHEMA),
-    ("other schema", ned_message(schema="cinepilot/target/2"), RejectReason.SCHEMA),
-    ("schema not a string", ned_message(schema=1), RejectReason.SCHEMA),
+BAD_MESSAGES: list[tuple[str, Any, Reason]] = [
+    ("unknown field", ned_message(colour="red"), Reason.UNKNOWN_FIELD),
+    ("no schema", {k: v for k, v in ned_message().items() if k != "schema"}, Reason.SCHEMA),
+    ("other schema", ned_message(schema="cinepilot/target/2"), Reason.SCHEMA),
+    ("schema not a string", ned_message(schema=1), Reason.SCHEMA),
     (
         "no stamp",
         {k: v for k, v in ned_message().items() if k != "stamp_s"},
-        RejectReason.MISSING_FIELD,
+        Reason.MISSING_FIELD,
     ),
     (
         "no position",
         {k: v for k, v in ned_message().items() if k != "position"},
-        RejectReason.MISSING_FIELD,
+        Reason.MISSING_FIELD,
     ),
-    ("bool stamp", ned_message(stamp_s=True), RejectReason.TYPE),
-    ("string stamp", ned_message(stamp_s="12.5"), RejectReason.TYPE),
-    ("bool in position", ned_message(position=[1.0, False, 0.0]), RejectReason.TYPE),
-    ("short position", ned_message(position=[1.0, 2.0]), RejectReason.TYPE),
-    ("nan position", ned_message(position=[math.nan, 0.0, 0.0]), RejectReason.NON_FINITE),
-    ("inf velocity", ned_message(velocity_ned_m_s=[math.inf, 0, 0]), RejectReason.NON_FINITE),
-    ("huge integer", ned_message(stamp_s=10**400), RejectReason.NON_FINITE),
-    ("negative stamp", ned_message(stamp_s=-1.0), RejectReason.OUT_OF_RANGE),
-    ("null optional", ned_message(velocity_ned_m_s=None), RejectReason.TYPE),
-    ("frame", ned_message(frame="enu"), RejectReason.TYPE),
-    ("ned position as object", ned_message(position={"n": 1}), RejectReason.TYPE),
-    ("id type", ned_message(id=7), RejectReason.TYPE),
-    ("id chars", ned_message(id="a/b"), RejectReason.ID),
-    ("empty id", ned_message(id=""), RejectReason.ID),
-    ("zero quaternion", ned_message(orientation_wxyz=[0, 0, 0, 0]), RejectReason.QUATERNION),
-    ("both headings", ned_message(heading_rad=0.1), RejectReason.CONFLICT),
-    ("heading range", wgs84_message(heading_rad=7.0), RejectReason.OUT_OF_RANGE),
+    ("bool stamp", ned_message(stamp_s=True), Reason.TYPE),
+    ("string stamp", ned_message(stamp_s="12.5"), Reason.TYPE),
+    ("bool in position", ned_message(position=[1.0, False, 0.0]), Reason.TYPE),
+    ("short position", ned_message(position=[1.0, 2.0]), Reason.TYPE),
+    ("nan position", ned_message(position=[math.nan, 0.0, 0.0]), Reason.NON_FINITE),
+    ("inf velocity", ned_message(velocity_ned_m_s=[math.inf, 0, 0]), Reason.NON_FINITE),
+    ("huge integer", ned_message(stamp_s=10**400), Reason.NON_FINITE),
+    ("negative stamp", ned_message(stamp_s=-1.0), Reason.OUT_OF_RANGE),
+    ("null optional", ned_message(velocity_ned_m_s=None), Reason.TYPE),
+    ("frame", ned_message(frame="enu"), Reason.TYPE),
+    ("ned position as object", ned_message(position={"n": 1}), Reason.TYPE),
+    ("id type", ned_message(id=7), Reason.TYPE),
+    ("id chars", ned_message(id="a/b"), Reason.ID),
+    ("empty id", ned_message(id=""), Reason.ID),
+    ("zero quaternion", ned_message(orientation_wxyz=[0, 0, 0, 0]), Reason.QUATERNION),
+    ("both headings", ned_message(heading_rad=0.1), Reason.CONFLICT),
+    ("heading range", wgs84_message(heading_rad=7.0), Reason.OUT_OF_RANGE),
     (
         "asymmetric covariance",
         ned_message(position_covariance_m2=[[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]),
-        RejectReason.COVARIANCE,
+        Reason.COVARIANCE,
     ),
     (
         "indefinite covariance",
         ned_message(position_covariance_m2=[[1, 2, 0], [2, 1, 0], [0, 0, 1]]),
-        RejectReason.COVARIANCE,
+        Reason.COVARIANCE,
     ),
-    ("covariance shape", ned_message(position_covariance_m2=[[1, 0, 0]]), RejectReason.TYPE),
+    ("covariance shape", ned_message(position_covariance_m2=[[1, 0, 0]]), Reason.TYPE),
     (
         "latitude",
         wgs84_message(position={"lat_deg": 91, "lon_deg": 0, "alt_m": 0}),
-        RejectReason.OUT_OF_RANGE,
+        Reason.OUT_OF_RANGE,
     ),
     (
         "wgs84 extra key",
         wgs84_message(position={"lat_deg": 1, "lon_deg": 0, "alt_m": 0, "x": 1}),
-        RejectReason.UNKNOWN_FIELD,
+        Reason.UNKNOWN_FIELD,
     ),
     (
         "wgs84 missing key",
         wgs84_message(position={"lat_deg": 1, "lon_deg": 0}),
-        RejectReason.MISSING_FIELD,
+        Reason.MISSING_FIELD,
     ),
-    ("body point frame", wgs84_message(body_points={"nose": [1, 2, 3]}), RejectReason.TYPE),
-    ("body point name", ned_message(body_points={"no se": [1, 2, 3]}), RejectReason.TYPE),
-    ("body points type", ned_message(body_points=[[1, 2, 3]]), RejectReason.TYPE),
+    ("body point frame", wgs84_message(body_points={"nose": [1, 2, 3]}), Reason.TYPE),
+    ("body point name", ned_message(body_points={"no se": [1, 2, 3]}), Reason.TYPE),
+    ("body points type", ned_message(body_points=[[1, 2, 3]]), Reason.TYPE),
     (
         "too many body points",
         ned_message(body_points={f"p{i}": [0, 0, 0] for i in range(33)}),
-        RejectReason.OUT_OF_RANGE,
+        Reason.OUT_OF_RANGE,
     ),
-    ("not an object", [ned_message()], RejectReason.NOT_OBJECT),
+    ("not an object", [ned_message()], Reason.NOT_OBJECT),
 ]
 
 
 @pytest.mark.parametrize(
     ("payload", "reason"), [(p, r) for _, p, r in BAD_MESSAGES], ids=[n for n, _, _ in BAD_MESSAGES]
 )
-def test_bad_messages_are_rejected_with_their_reason(payload: Any, reason: RejectReason) -> None:
+def test_bad_messages_are_rejected_with_their_reason(payload: Any, reason: Reason) -> None:
     assert reason_of(payload) is reason
 
 
 def test_id_must_match_the_key() -> None:
-    assert reason_of(ned_message(), expected_id="woman") is RejectReason.ID
+    assert reason_of(ned_message(), expected_id="woman") is Reason.ID
 
 
 @pytest.mark.parametrize(
     ("raw", "reason"),
     [
-        (b'{"schema": "cinepilot/target/1", "stamp_s": NaN}', RejectReason.NON_FINITE),
-        (b'{"schema": "cinepilot/target/1", "stamp_s": Infinity}', RejectReason.NON_FINITE),
-        (b'{"schema": "cinepilot/target/1", "schema": "x"}', RejectReason.MALFORMED),
-        (b"\xff\xfe{}", RejectReason.MALFORMED),
-        (b"{not json", RejectReason.MALFORMED),
-        (b"[" * 100_000, RejectReason.MALFORMED),
-        (b"[" * 50_000 + b"]" * 50_000, RejectReason.MALFORMED),
-        (b"42", RejectReason.NOT_OBJECT),
-        (b'"text"', RejectReason.NOT_OBJECT),
+        (b'{"schema": "cinepilot/target/1", "stamp_s": NaN}', Reason.NON_FINITE),
+        (b'{"schema": "cinepilot/target/1", "stamp_s": Infinity}', Reason.NON_FINITE),
+        (b'{"schema": "cinepilot/target/1", "schema": "x"}', Reason.MALFORMED),
+        (b"\xff\xfe{}", Reason.MALFORMED),
+        (b"{not json", Reason.MALFORMED),
+        (b"[" * 100_000, Reason.MALFORMED),
+        (b"[" * 50_000 + b"]" * 50_000, Reason.MALFORMED),
+        (b"42", Reason.NOT_OBJECT),
+        (b'"text"', Reason.NOT_OBJECT),
     ],
 )
-def test_bad_payload_bytes(raw: bytes, reason: RejectReason) -> None:
+def test_bad_payload_bytes(raw: bytes, reason: Reason) -> None:
     assert reason_of(raw) is reason
 
 
 def test_deep_nesting_within_the_size_limit() -> None:
     raw = b'{"schema": "cinepilot/target/1", "position": ' + b"[" * 30_000 + b"]" * 30_000 + b"}"
     assert len(raw) < 64 * 1024
-    assert reason_of(raw) in (RejectReason.MALFORMED, RejectReason.MISSING_FIELD)
+    assert reason_of(raw) in (Reason.MALFORMED, Reason.MISSING_FIELD)
 
 
 def test_constructor_enforces_the_same_invariants() -> None:
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         TargetTrack("man", 1.0, PositionNed(0, 0, 0), heading_rad=math.nan)
-    assert info.value.reason is RejectReason.NON_FINITE
-    with pytest.raises(TrackError):
+    assert info.value.reason is Reason.NON_FINITE
+    with pytest.raises(MessageError):
         PositionNed(0.0, math.inf, 0.0)
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         TargetTrack(
             "man", 1.0, PositionNed(0, 0, 0), body_points={"nose": GeodeticPosition(0, 0, 0)}
         )
-    assert info.value.reason is RejectReason.TYPE
+    assert info.value.reason is Reason.TYPE
 
 
 def test_track_error_is_a_value_error() -> None:
-    assert issubclass(TrackError, ValueError)
+    assert issubclass(MessageError, ValueError)
 
 
 # --------------------------------------------------------------------- context checks
@@ -248,28 +247,28 @@ def local(track: TargetTrack, now_s: float, **kwargs: Any) -> Any:
 def test_timestamps_against_now() -> None:
     track = parse_track(ned_message(stamp_s=10.0))
     assert local(track, now_s=9.9).stamp_s == 10.0  # within the 0.2 s future tolerance
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         local(track, now_s=9.7)
-    assert info.value.reason is RejectReason.FUTURE
+    assert info.value.reason is Reason.FUTURE
     assert local(track, now_s=10.9).stamp_s == 10.0
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         local(track, now_s=11.2)
-    assert info.value.reason is RejectReason.TOO_OLD
+    assert info.value.reason is Reason.TOO_OLD
 
 
 @pytest.mark.parametrize(
     ("overrides", "reason"),
     [
-        ({"position": [9_000.0, 6_000.0, 0.0]}, RejectReason.OUT_OF_RANGE),
-        ({"velocity_ned_m_s": [40.0, 40.0, 0.0]}, RejectReason.OUT_OF_RANGE),
-        ({"orientation_wxyz": [0.5, 0.0, 0.0, 0.0]}, RejectReason.QUATERNION),
-        ({"position_covariance_m2": [[200, 0, 0], [0, 1, 0], [0, 0, 1]]}, RejectReason.COVARIANCE),
-        ({"body_points": {"nose": [3.0, -4.0, -9.0]}}, RejectReason.OUT_OF_RANGE),
+        ({"position": [9_000.0, 6_000.0, 0.0]}, Reason.OUT_OF_RANGE),
+        ({"velocity_ned_m_s": [40.0, 40.0, 0.0]}, Reason.OUT_OF_RANGE),
+        ({"orientation_wxyz": [0.5, 0.0, 0.0, 0.0]}, Reason.QUATERNION),
+        ({"position_covariance_m2": [[200, 0, 0], [0, 1, 0], [0, 0, 1]]}, Reason.COVARIANCE),
+        ({"body_points": {"nose": [3.0, -4.0, -9.0]}}, Reason.OUT_OF_RANGE),
     ],
 )
-def test_configured_bounds(overrides: dict[str, Any], reason: RejectReason) -> None:
+def test_configured_bounds(overrides: dict[str, Any], reason: Reason) -> None:
     track = parse_track(ned_message(**overrides))
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         local(track, now_s=12.5)
     assert info.value.reason is reason
 
@@ -298,9 +297,9 @@ def test_heading_and_tilt_from_the_quaternion() -> None:
 
 
 def test_wgs84_needs_an_origin() -> None:
-    with pytest.raises(TrackError) as info:
+    with pytest.raises(MessageError) as info:
         local(parse_track(wgs84_message()), now_s=3.0)
-    assert info.value.reason is RejectReason.NO_ORIGIN
+    assert info.value.reason is Reason.NO_ORIGIN
 
 
 def test_wgs84_track_is_converted_with_the_origin() -> None:
@@ -394,7 +393,7 @@ fields_ = st.sampled_from([*ned_message(), "heading_rad", "lat_deg", "colour"])
 @settings(max_examples=100, deadline=None)
 @given(st.dictionaries(st.one_of(fields_, st.text(max_size=6)), json_values, max_size=8))
 def test_arbitrary_dicts_raise_only_track_error(obj: dict[str, Any]) -> None:
-    with contextlib.suppress(TrackError):
+    with contextlib.suppress(MessageError):
         parse_track(obj)
 
 
@@ -407,17 +406,17 @@ def test_mutated_messages_raise_only_track_error(
     msg[key] = value
     try:
         track = parse_track(msg)
-    except TrackError:
+    except MessageError:
         return
     # Whatever parsed must survive the round trip and the context check's own errors.
     assert parse_track(encode_track(track)) == track
     plane = LocalTangentPlane(ORIGIN)
-    with contextlib.suppress(TrackError):
+    with contextlib.suppress(MessageError):
         localise_track(track, now_s=track.stamp_s, settings=SETTINGS, plane=plane)
 
 
 @settings(max_examples=100, deadline=None)
 @given(st.binary(max_size=64))
 def test_arbitrary_bytes_raise_only_track_error(raw: bytes) -> None:
-    with contextlib.suppress(TrackError):
+    with contextlib.suppress(MessageError):
         parse_track(raw)

@@ -23,13 +23,15 @@ from cinepilot.adapters.zenoh_session import (
     loopback_config,
     open_session,
 )
-from cinepilot.estimation.tracks import RejectReason, TrackError, parse_track
+from cinepilot.messages.errors import MessageError as TrackError
+from cinepilot.messages.errors import Reason as RejectReason
 from cinepilot.messages.lens import (
     LensCommand,
     LensState,
     encode,
     parse_lens_state,
 )
+from cinepilot.messages.targets import parse_track
 from sitl.lens import LensSim
 from sitl.lens_node import LensNode
 from sitl.scene import Scene

@@ -1,15 +1,14 @@
 """The Zenoh bus of SPEC section 3: targets, lens state and shots in; lens commands,
 status and plans out. JSON payloads, one versioned schema per key:
 
-- in  ``<prefix>/targets/<id>``: ``cinepilot/target/1`` (:mod:`cinepilot.estimation.tracks`)
+- in  ``<prefix>/targets/<id>``: ``cinepilot/target/1`` (:mod:`cinepilot.messages.targets`)
 - in  ``<prefix>/lens/state``: ``cinepilot/lens_state/1`` (:mod:`cinepilot.messages.lens`)
-- in  ``<prefix>/shot``: ``cinepilot/shot/1``: ``{"schema", "shots": {...}}`` where
-  ``shots`` is the TOML ``[shots]`` table as JSON (validated like the config file)
+- in  ``<prefix>/shot``: ``cinepilot/shot/1`` (:mod:`cinepilot.messages.shots`)
 - out ``<prefix>/lens/command``: ``cinepilot/lens_command/1``
 - out ``<prefix>/status``: ``cinepilot/status/1`` (see :mod:`cinepilot.daemon.service`)
 - out ``<prefix>/plan``: ``cinepilot/plan/1``
 - out ``<prefix>/shot/verdict``: ``cinepilot/shot_verdict/1``, the daemon's answer to every
-  shot message (see :func:`shot_verdict_body`)
+  shot message (:mod:`cinepilot.messages.shots`)
 
 Zenoh callbacks run on Zenoh's threads: they only copy the bytes into a bounded asyncio
 queue (oldest dropped and counted), and all parsing happens on the event loop.
@@ -18,10 +17,9 @@ queue (oldest dropped and counted), and all parsing happens on the event loop.
 from __future__ import annotations
 
 import asyncio
-import hashlib
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -33,13 +31,10 @@ from cinepilot.adapters.zenoh_session import (
     ZenohSessionError,
     declare_bridged_subscriber,
 )
-from cinepilot.messages import strict_json
 from cinepilot.messages.lens import LensCommand, encode
 
-SHOT_SCHEMA = "cinepilot/shot/1"
 STATUS_SCHEMA = "cinepilot/status/1"
 PLAN_SCHEMA = "cinepilot/plan/1"
-SHOT_VERDICT_SCHEMA = "cinepilot/shot_verdict/1"
 
 
 class BusError(RuntimeError):
@@ -144,7 +139,7 @@ class ZenohBus:
         self._put("plan", json.dumps(_finite_json(body)).encode())
 
     def publish_shot_verdict(self, verdict: Mapping[str, Any]) -> None:
-        """A :func:`shot_verdict_body` on ``<prefix>/shot/verdict``."""
+        """A :func:`~cinepilot.messages.shots.shot_verdict_body` on ``<prefix>/shot/verdict``."""
         self._put("shot_verdict", json.dumps(_finite_json(verdict)).encode())
 
     def _put(self, name: str, payload: bytes) -> None:
@@ -163,69 +158,11 @@ class ZenohBus:
         self._publishers.clear()
 
 
-#: A shot script is a small document; anything larger is refused before decoding.
-MAX_SHOT_BYTES = 256 * 1024
-
-
-def parse_shot_message(payload: bytes) -> Mapping[str, Any]:
-    """The ``shots`` table of a ``cinepilot/shot/1`` message (validated by the config).
-
-    Decoded with the same strict decoder as every input: bounded size and nesting, no
-    NaN/Infinity literals, no duplicate keys.
-    """
-    try:
-        body = strict_json.decode(payload, MAX_SHOT_BYTES)
-    except strict_json.StrictJsonError as exc:
-        raise BusError(f"shot message: {exc.detail}") from None
-    if not isinstance(body, dict) or body.get("schema") != SHOT_SCHEMA:
-        raise BusError(f"shot message must be an object with schema {SHOT_SCHEMA!r}")
-    extra = set(body) - {"schema", "shots"}
-    if extra:
-        raise BusError(f"shot message: unknown fields {sorted(extra)}")
-    shots = body.get("shots")
-    if not isinstance(shots, dict):
-        raise BusError("shot message: 'shots' must be an object (the [shots] table)")
-    return shots
-
-
-def shot_verdict_body(
-    payload: bytes,
-    stamp_s: float,
-    shot_name: str | None,
-    issues: Sequence[tuple[str, str, str]] = (),
-) -> dict[str, Any]:
-    """The daemon's verdict on one shot message, schema ``cinepilot/shot_verdict/1``::
-
-        {"schema": "cinepilot/shot_verdict/1", "stamp_s": 12.3,
-         "payload_sha256": "<hex digest of the shot message's bytes>",
-         "accepted": false, "shot": null,
-         "issues": [{"path": "shots.sequences[0].duration_s", "value": "-1.0",
-                     "message": "Input should be greater than 0"}]}
-
-    ``payload_sha256`` names the message answered (a sender hashes what it put and waits
-    for that digest: shot/1 needs no request id). ``shot`` is the accepted script's name;
-    ``issues`` (path, value found, what is allowed) are those of ``cinepilot check``,
-    empty when accepted. ``stamp_s`` is the daemon's clock.
-    """
-    return {
-        "schema": SHOT_VERDICT_SCHEMA,
-        "stamp_s": stamp_s,
-        "payload_sha256": hashlib.sha256(payload).hexdigest(),
-        "accepted": not issues,
-        "shot": shot_name if not issues else None,
-        "issues": [{"path": p, "value": v, "message": m} for p, v, m in issues],
-    }
-
-
 __all__ = [
     "PLAN_SCHEMA",
-    "SHOT_SCHEMA",
-    "SHOT_VERDICT_SCHEMA",
     "STATUS_SCHEMA",
     "BusError",
     "ZenohBus",
     "ZenohSessionError",
-    "parse_shot_message",
     "session_config",
-    "shot_verdict_body",
 ]

@@ -30,19 +30,14 @@ from typing import Any
 
 import zenoh
 
-from cinepilot.adapters.zenoh_bus import (
-    PLAN_SCHEMA,
-    SHOT_SCHEMA,
-    SHOT_VERDICT_SCHEMA,
-    STATUS_SCHEMA,
-    BusError,
-    parse_shot_message,
-)
+from cinepilot.adapters.zenoh_bus import PLAN_SCHEMA, STATUS_SCHEMA
 from cinepilot.adapters.zenoh_session import QueueBridge, ReceivedSample, SampleBridge
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
-from cinepilot.estimation.tracks import TargetTrack, TrackError, parse_track
 from cinepilot.messages import strict_json
+from cinepilot.messages.errors import MessageError
+from cinepilot.messages.shots import SHOT_VERDICT_SCHEMA, encode_shot_message, parse_shot_message
+from cinepilot.messages.targets import TargetTrack, parse_track
 from cinepilot.shots.script import ShotScript
 
 #: How often a ground tool retries to reach the drone's network, seconds.
@@ -92,11 +87,6 @@ class Verdict:
         }
 
 
-def shot_message(shots: Mapping[str, Any]) -> bytes:
-    """The ``cinepilot/shot/1`` payload carrying a ``[shots]`` table."""
-    return json.dumps({"schema": SHOT_SCHEMA, "shots": dict(shots)}, allow_nan=False).encode()
-
-
 def validate_payload(
     config: CinepilotConfig, payload: bytes
 ) -> tuple[CinepilotConfig | None, tuple[Issue, ...]]:
@@ -106,8 +96,8 @@ def validate_payload(
         return config.replace_shots(dict(shots)), ()
     except ConfigError as exc:
         return None, tuple(Issue(i.path, i.value, i.message) for i in exc.issues)
-    except BusError as exc:
-        return None, (Issue("(message)", "(the shot message)", str(exc)),)
+    except MessageError as exc:
+        return None, (Issue("(message)", "(the shot message)", exc.detail),)
 
 
 def ground_session_config(config: CinepilotConfig) -> zenoh.Config:
@@ -296,7 +286,7 @@ class GroundLink:
     async def validate(self, shots: Mapping[str, Any]) -> tuple[Issue, ...]:
         """The issues ``cinepilot check`` and the daemon would find in a ``[shots]`` table."""
         try:
-            payload = shot_message(shots)
+            payload = encode_shot_message(shots)
         except (TypeError, ValueError) as exc:
             return (Issue("shots", "(the table)", f"not JSON: {exc}"),)
         loop = asyncio.get_running_loop()
@@ -315,7 +305,7 @@ class GroundLink:
             return Verdict(False, "validator", issues)
         if self._task is None:
             raise GroundLinkError("link not started")
-        payload = shot_message(shots)
+        payload = encode_shot_message(shots)
         digest = hashlib.sha256(payload).hexdigest()
         fut: asyncio.Future[Verdict] = asyncio.get_running_loop().create_future()
         self._pending.setdefault(digest, _Pending()).futures.append(fut)
@@ -378,7 +368,7 @@ class GroundLink:
         elif rest.startswith("targets/"):
             try:
                 track = parse_track(sample.payload, expected_id=rest.split("/", 1)[1])
-            except TrackError:
+            except MessageError:
                 self.counters["rejected"] += 1
                 return
             self.tracks[track.target_id] = TrackSeen(track, now)
@@ -439,6 +429,5 @@ __all__ = [
     "TrackSeen",
     "Verdict",
     "ground_session_config",
-    "shot_message",
     "validate_payload",
 ]

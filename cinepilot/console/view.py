@@ -37,7 +37,7 @@ from cinepilot.core.geometry import (
     world_to_camera,
 )
 from cinepilot.core.optics import OpticsError, depth_of_field, field_of_view_rad
-from cinepilot.estimation.tracks import PositionNed, TargetTrack
+from cinepilot.messages.targets import PositionNed, TargetTrack
 from cinepilot.shots.script import ShotScript
 from cinepilot.shots.targets import TargetGeometry
 

@@ -44,13 +44,7 @@ from cinepilot.adapters.vehicle import (
     limits_beyond_vehicle,
     open_vehicle_link,
 )
-from cinepilot.adapters.zenoh_bus import (
-    BusError,
-    ZenohBus,
-    parse_shot_message,
-    session_config,
-    shot_verdict_body,
-)
+from cinepilot.adapters.zenoh_bus import BusError, ZenohBus, session_config
 from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
@@ -66,6 +60,7 @@ from cinepilot.daemon.engagement import Decision, Engagement, EngagementInputs, 
 from cinepilot.daemon.sdnotify import SdNotifier
 from cinepilot.estimation.tracker import TargetTracker
 from cinepilot.messages.lens import LensCommand, LensState, MessageError, parse_lens_state
+from cinepilot.messages.shots import parse_shot_message, shot_verdict_body
 from cinepilot.recorder import channels as ch
 from cinepilot.recorder.mcap_log import FlightRecorder
 from cinepilot.shots.script import ShotScript
@@ -394,13 +389,13 @@ class Daemon:
             try:
                 shots = parse_shot_message(sample.payload)
                 config = self.config.replace_shots(dict(shots))
-            except (BusError, ConfigError) as exc:
+            except (MessageError, ConfigError) as exc:
                 self._reject("shot:invalid")
                 self.event("shot", f"rejected: {str(exc)[:300]}")
                 issues = (
                     [(i.path, i.value, i.message) for i in exc.issues]
                     if isinstance(exc, ConfigError)
-                    else [("(message)", "(the shot message)", str(exc))]
+                    else [("(message)", "(the shot message)", exc.detail)]
                 )
                 self._publish_shot_verdict(sample.payload, None, issues)
                 return

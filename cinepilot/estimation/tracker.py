@@ -2,7 +2,7 @@
 
 Pure: ``update`` and ``predict`` take the caller's time ``now_s`` (seconds, the time base
 of the tracks' ``stamp_s``); nothing here reads a clock or logs. What was dropped and why
-is counted (``rejects``, keyed by :class:`~cinepilot.estimation.tracks.RejectReason`
+is counted (``rejects``, keyed by :class:`~cinepilot.messages.errors.Reason`
 values) and returned (:class:`UpdateResult`) so the daemon can log it, rate-limited.
 
 Late and out-of-order tracks are re-filtered, not dropped: each target keeps the tracks of
@@ -17,25 +17,20 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
 
 from numpy.typing import ArrayLike
 
 from cinepilot.core.geodesy import GeodeticPosition, LocalTangentPlane
 from cinepilot.estimation.filter import FilterUpdate, Fusion, TargetFilter
+from cinepilot.estimation.localise import LocalTrack, localise_track
 from cinepilot.estimation.settings import TrackerSettings
-from cinepilot.estimation.tracks import (
-    LocalTrack,
-    RejectReason,
-    TargetTrack,
-    TrackError,
-    localise_track,
-    parse_track,
-)
 from cinepilot.estimation.types import TargetPrediction
+from cinepilot.messages.errors import MessageError, Reason
+from cinepilot.messages.strict_json import Payload
+from cinepilot.messages.targets import TargetTrack, parse_track
 
 
 class UnknownTargetError(LookupError):
@@ -67,7 +62,7 @@ class UpdateResult:
 
     target_id: str | None
     outcome: Outcome
-    reason: RejectReason | None = None
+    reason: Reason | None = None
     detail: str = ""
     replayed: bool = False
     outlier_parts: tuple[str, ...] = ()
@@ -157,7 +152,7 @@ class TargetTracker:
 
     def update_payload(
         self,
-        payload: bytes | bytearray | memoryview | str | Mapping[str, Any],
+        payload: Payload,
         now_s: float,
         *,
         expected_id: str | None = None,
@@ -166,7 +161,7 @@ class TargetTracker:
         input (parse errors are counted and returned like any other rejection)."""
         try:
             track = parse_track(payload, expected_id=expected_id)
-        except TrackError as exc:
+        except MessageError as exc:
             return self._reject(expected_id, exc)
         return self.update(track, now_s)
 
@@ -181,8 +176,8 @@ class TargetTracker:
             slot = self._slots.get(track.target_id)
             if slot is None:
                 if len(self._slots) >= self.settings.max_targets:
-                    raise TrackError(
-                        RejectReason.TOO_MANY_TARGETS,
+                    raise MessageError(
+                        Reason.TOO_MANY_TARGETS,
                         f"already tracking {len(self._slots)} targets",
                     )
                 slot = _Slot(TargetFilter(track.target_id, self.settings))
@@ -196,7 +191,7 @@ class TargetTracker:
             else:
                 fusion = self._refilter(slot, local)
                 replayed = True
-        except TrackError as exc:
+        except MessageError as exc:
             return self._reject(track.target_id, exc)
         outcome = _FUSION_TO_OUTCOME[fusion.outcome]
         self._outcomes[outcome.value] += 1
@@ -208,7 +203,7 @@ class TargetTracker:
             track.target_id, outcome, replayed=replayed, outlier_parts=fusion.outlier_parts
         )
 
-    def _reject(self, target_id: str | None, exc: TrackError) -> UpdateResult:
+    def _reject(self, target_id: str | None, exc: MessageError) -> UpdateResult:
         self._rejects[exc.reason.value] += 1
         return UpdateResult(target_id, Outcome.REJECTED, exc.reason, exc.detail)
 
@@ -226,11 +221,11 @@ class TargetTracker:
         history = slot.history
         newest = history[-1].stamp_s if history else -math.inf
         if any(e.stamp_s == track.stamp_s for e in history):
-            raise TrackError(RejectReason.DUPLICATE, f"stamp {track.stamp_s} already fused")
+            raise MessageError(Reason.DUPLICATE, f"stamp {track.stamp_s} already fused")
         before = [i for i, e in enumerate(history) if e.stamp_s < track.stamp_s]
         if track.stamp_s < newest - self.settings.reorder_window_s or not before:
-            raise TrackError(
-                RejectReason.OUT_OF_ORDER,
+            raise MessageError(
+                Reason.OUT_OF_ORDER,
                 f"stamp {track.stamp_s:.3f} s is {newest - track.stamp_s:.3f} s behind the newest",
             )
         k = before[-1]

@@ -1,4 +1,5 @@
-"""Predicted targets: what the estimator hands to the shot script and the MPC."""
+"""What the estimator hands out: predicted targets (to the shot script and the MPC), and
+its one error for questions it cannot answer."""
 
 from __future__ import annotations
 
@@ -26,3 +27,7 @@ class TargetPrediction:
     position_std_m: FloatArray = field(default_factory=lambda: np.zeros(0))
     stale: bool = False
     age_s: float = 0.0
+
+
+class EstimationError(ValueError):
+    """A filter was asked something it cannot answer (e.g. predict before any detection)."""

@@ -27,7 +27,8 @@ plus the rates the MPC plans for them over the next step::
   [mm/s, m/s, 1/s], *signed* (they are the MPC's lens inputs), used as feed-forward by the
   lens controller; finite, any sign.
 
-All fields are required. Anything else is rejected with :class:`MessageError`: unknown
+All fields are required. Anything else is rejected with
+:class:`~cinepilot.messages.errors.MessageError` (its ``reason`` the counter key): unknown
 fields, wrong types, booleans where numbers are due, non-finite numbers (including the
 ``NaN``/``Infinity`` literals some encoders emit), duplicate keys, a negative stamp and
 non-positive lens values. A new incompatible layout gets a new schema number.
@@ -37,13 +38,12 @@ receiver's business, not the schema's.
 
 from __future__ import annotations
 
-import json
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from enum import Enum
 from typing import Any
 
 from cinepilot.messages import strict_json
+from cinepilot.messages.errors import MessageError, Reason
+from cinepilot.messages.strict_json import Payload
 
 LENS_STATE_SCHEMA = "cinepilot/lens_state/1"
 LENS_COMMAND_SCHEMA = "cinepilot/lens_command/1"
@@ -51,28 +51,6 @@ MAX_PAYLOAD_BYTES = 4 * 1024
 
 _VALUES = ("focal_length_mm", "focus_distance_m", "f_number")
 _RATES = ("focal_rate_mm_s", "focus_rate_m_s", "f_number_rate_1_s")
-
-
-class MessageReason(str, Enum):
-    """Why a message was rejected; the ``value`` is the counter key."""
-
-    MALFORMED = "malformed"  # not UTF-8, not JSON, too large, duplicate keys
-    NOT_OBJECT = "not_object"
-    SCHEMA = "schema"
-    UNKNOWN_FIELD = "unknown_field"
-    MISSING_FIELD = "missing_field"
-    TYPE = "type"
-    NON_FINITE = "non_finite"
-    OUT_OF_RANGE = "out_of_range"
-
-
-class MessageError(ValueError):
-    """A message was rejected. ``reason`` says why (for counters), the message says where."""
-
-    def __init__(self, reason: MessageReason, detail: str) -> None:
-        super().__init__(f"{reason.value}: {detail}")
-        self.reason = reason
-        self.detail = detail
 
 
 @dataclass(frozen=True)
@@ -105,24 +83,24 @@ class LensCommand:
         _check_stamp(self)
         _check_positive(self, _VALUES)
         for name in _RATES:
-            object.__setattr__(self, name, _number(getattr(self, name), name))
+            object.__setattr__(self, name, strict_json.number(getattr(self, name), name))
 
 
 LensMessage = LensState | LensCommand
-Payload = bytes | bytearray | memoryview | str | Mapping[str, Any]
 
 
 def parse_lens_state(payload: Payload) -> LensState:
     """Parse a ``cinepilot/lens_state/1`` payload. Raises :class:`MessageError` only."""
-    obj = _object(payload, LENS_STATE_SCHEMA, ("schema", "stamp_s", *_VALUES))
-    return LensState(**{name: _number(obj[name], name) for name in ("stamp_s", *_VALUES)})
+    names = ("stamp_s", *_VALUES)
+    obj = _object(payload, LENS_STATE_SCHEMA, names)
+    return LensState(**{name: strict_json.number(obj[name], name) for name in names})
 
 
 def parse_lens_command(payload: Payload) -> LensCommand:
     """Parse a ``cinepilot/lens_command/1`` payload. Raises :class:`MessageError` only."""
     names = ("stamp_s", *_VALUES, *_RATES)
-    obj = _object(payload, LENS_COMMAND_SCHEMA, ("schema", *names))
-    return LensCommand(**{name: _number(obj[name], name) for name in names})
+    obj = _object(payload, LENS_COMMAND_SCHEMA, names)
+    return LensCommand(**{name: strict_json.number(obj[name], name) for name in names})
 
 
 def to_dict(message: LensMessage) -> dict[str, Any]:
@@ -135,64 +113,28 @@ def encode(message: LensMessage) -> bytes:
     """UTF-8 JSON payload of a lens message, as published on ``lens/state``/``lens/command``."""
     if not isinstance(message, (LensState, LensCommand)):
         raise TypeError(f"not a lens message: {type(message).__name__}")
-    return json.dumps(to_dict(message), allow_nan=False, separators=(",", ":")).encode()
-
-
-# ---------------------------------------------------------------------------- helpers
-# Local on purpose: cinepilot.estimation.tracks has the same checks, but they raise
-# TrackError, and a lens reject must not be counted as a track reject.
-
-
-def _check_stamp(message: LensMessage) -> None:
-    stamp = _number(message.stamp_s, "stamp_s")
-    if stamp < 0.0:
-        raise MessageError(MessageReason.OUT_OF_RANGE, f"stamp_s {stamp} is negative")
-    object.__setattr__(message, "stamp_s", stamp)
-
-
-def _check_positive(message: LensMessage, names: tuple[str, ...]) -> None:
-    for name in names:
-        value = _number(getattr(message, name), name)
-        if value <= 0.0:
-            raise MessageError(MessageReason.OUT_OF_RANGE, f"{name} {value} must be > 0")
-        object.__setattr__(message, name, value)
-
-
-def _object(payload: Payload, schema: str, allowed: tuple[str, ...]) -> Mapping[str, Any]:
-    obj = payload if isinstance(payload, Mapping) else _decode(payload)
-    if not isinstance(obj, Mapping):
-        raise MessageError(
-            MessageReason.NOT_OBJECT, f"payload is a {type(obj).__name__}, not an object"
-        )
-    for key in obj:
-        if not isinstance(key, str) or key not in allowed:
-            raise MessageError(MessageReason.UNKNOWN_FIELD, f"unknown field {key!r}")
-    if "schema" not in obj:
-        raise MessageError(MessageReason.SCHEMA, "missing 'schema'")
-    if not isinstance(obj["schema"], str) or obj["schema"] != schema:
-        raise MessageError(
-            MessageReason.SCHEMA, f"schema {obj['schema']!r} is not supported (want {schema!r})"
-        )
-    for key in allowed:
-        if key not in obj:
-            raise MessageError(MessageReason.MISSING_FIELD, f"missing {key!r}")
-    return obj
-
-
-def _decode(payload: Any) -> Any:
-    try:
-        return strict_json.decode(payload, MAX_PAYLOAD_BYTES)
-    except strict_json.StrictJsonError as exc:
-        raise MessageError(MessageReason(exc.kind), exc.detail) from None
-
-
-def _number(value: Any, name: str) -> float:
-    try:
-        return strict_json.number(value, name)
-    except strict_json.StrictJsonError as exc:
-        raise MessageError(MessageReason(exc.kind), exc.detail) from None
+    return strict_json.encode(to_dict(message))
 
 
 def field_names(message_type: type[LensState] | type[LensCommand]) -> tuple[str, ...]:
     """The JSON field names of a message type, ``schema`` first."""
     return ("schema", *(f.name for f in fields(message_type)))
+
+
+def _check_stamp(message: LensMessage) -> None:
+    stamp = strict_json.number(message.stamp_s, "stamp_s")
+    if stamp < 0.0:
+        raise MessageError(Reason.OUT_OF_RANGE, f"stamp_s {stamp} is negative")
+    object.__setattr__(message, "stamp_s", stamp)
+
+
+def _check_positive(message: LensMessage, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = strict_json.number(getattr(message, name), name)
+        if value <= 0.0:
+            raise MessageError(Reason.OUT_OF_RANGE, f"{name} {value} must be > 0")
+        object.__setattr__(message, name, value)
+
+
+def _object(payload: Payload, schema: str, names: tuple[str, ...]) -> Any:
+    return strict_json.envelope(payload, schema, ("schema", *names), max_bytes=MAX_PAYLOAD_BYTES)

@@ -1,0 +1,134 @@
+"""The wire package's shared parts: one error, one list of reasons, the envelope, shots."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from cinepilot.config.loader import parse_config
+from cinepilot.estimation.localise import localise_track
+from cinepilot.estimation.settings import TrackerSettings
+from cinepilot.messages import lens, strict_json, targets
+from cinepilot.messages.errors import MessageError, Reason
+from cinepilot.messages.shots import (
+    SHOT_SCHEMA,
+    SHOT_VERDICT_SCHEMA,
+    encode_shot_message,
+    parse_shot_message,
+    shot_verdict_body,
+)
+from sitl.system import sim_config_text
+
+# The counter keys logs, status and tests read: values may be added, never renamed.
+COUNTER_KEYS = {
+    "malformed", "not_object", "schema", "unknown_field", "missing_field", "type",
+    "non_finite", "out_of_range", "covariance", "quaternion", "id", "conflict", "future",
+    "too_old", "stale", "no_origin", "out_of_order", "duplicate", "too_many_targets",
+}  # fmt: skip
+
+
+def test_reason_values_are_the_counter_keys() -> None:
+    assert {r.value for r in Reason} == COUNTER_KEYS
+
+
+def test_every_parser_raises_the_one_error() -> None:
+    for parse in (targets.parse_track, lens.parse_lens_state, lens.parse_lens_command):
+        with pytest.raises(MessageError) as info:
+            parse(b"{")
+        assert info.value.reason is Reason.MALFORMED
+    with pytest.raises(MessageError) as info:
+        parse_shot_message(b"{")
+    assert info.value.reason is Reason.MALFORMED
+    assert str(info.value) == f"malformed: {info.value.detail}"
+
+
+@pytest.mark.parametrize(
+    ("body", "reason"),
+    [
+        ([1], Reason.NOT_OBJECT),
+        ({"schema": "s", "x": 1}, Reason.UNKNOWN_FIELD),  # unknown before the schema
+        ({"a": 1}, Reason.SCHEMA),
+        ({"schema": "other", "a": 1}, Reason.SCHEMA),
+        ({"schema": "s"}, Reason.MISSING_FIELD),
+    ],
+)
+def test_envelope_checks_in_order(body: object, reason: Reason) -> None:
+    with pytest.raises(MessageError) as info:
+        strict_json.envelope(json.dumps(body), "s", ("schema", "a"), ("b",), max_bytes=100)
+    assert info.value.reason is reason
+
+
+def test_envelope_accepts_optional_fields_and_a_decoded_object() -> None:
+    obj = {"schema": "s", "a": 1, "b": 2}
+    assert strict_json.envelope(obj, "s", ("schema", "a"), ("b",), max_bytes=1) == obj
+
+
+def test_encode_refuses_non_finite() -> None:
+    with pytest.raises(ValueError):
+        strict_json.encode({"x": float("nan")})
+    assert strict_json.encode({"x": 1.5}) == b'{"x":1.5}'
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        (b"[1]", Reason.NOT_OBJECT),
+        (b'{"schema": "cinepilot/shot/2", "shots": {}}', Reason.SCHEMA),
+        (b'{"schema": "cinepilot/shot/1", "shots": {}, "x": 1}', Reason.UNKNOWN_FIELD),
+        (b'{"schema": "cinepilot/shot/1"}', Reason.MISSING_FIELD),
+        (b'{"schema": "cinepilot/shot/1", "shots": []}', Reason.TYPE),
+        (b'{"schema": "cinepilot/shot/1", "shots": {"a": NaN}}', Reason.NON_FINITE),
+        (b" " * (256 * 1024 + 1), Reason.MALFORMED),
+    ],
+)
+def test_shot_envelope_rejects(payload: bytes, reason: Reason) -> None:
+    with pytest.raises(MessageError) as info:
+        parse_shot_message(payload)
+    assert info.value.reason is reason
+    assert info.value.detail.startswith("shot message")
+
+
+def test_shot_round_trip_and_the_worked_example_is_a_valid_shot() -> None:
+    shots = {
+        "name": "walk",
+        "sequences": [
+            {
+                "name": "follow",
+                "duration_s": 20.0,
+                "targets": {"man": {"presets": ["cowboy"], "distance_m": 6.0}},
+            }
+        ],
+    }
+    payload = encode_shot_message(shots)
+    assert json.loads(payload)["schema"] == SHOT_SCHEMA
+    assert parse_shot_message(payload) == shots
+    config = parse_config(sim_config_text(14550, 17447)).replace_shots(shots)
+    assert config.shot_script().name == "walk"
+
+
+def test_shot_verdict_names_the_payload_and_its_issues() -> None:
+    payload = b'{"schema": "cinepilot/shot/1", "shots": {}}'
+    accepted = shot_verdict_body(payload, 3.0, "walk")
+    assert accepted == {
+        "schema": SHOT_VERDICT_SCHEMA,
+        "stamp_s": 3.0,
+        "payload_sha256": hashlib.sha256(payload).hexdigest(),
+        "accepted": True,
+        "shot": "walk",
+        "issues": [],
+    }
+    refused = shot_verdict_body(payload, 3.0, "walk", [("shots.sequences", "()", "too short")])
+    assert refused["accepted"] is False and refused["shot"] is None
+    assert refused["issues"] == [{"path": "shots.sequences", "value": "()", "message": "too short"}]
+
+
+def test_the_target_worked_example_parses_and_localises() -> None:
+    # The example as the module documents it, so the documentation cannot drift.
+    doc = targets.__doc__ or ""
+    example = json.loads(doc[doc.index("::") + 2 : doc.index("Required fields:")])
+    track = targets.parse_track(json.dumps(example).encode(), expected_id="man")
+    assert targets.track_to_dict(track) == example
+    local = localise_track(track, now_s=12.3, settings=TrackerSettings(), plane=None)
+    assert local.heading_rad == pytest.approx(1.5708, abs=1e-3)  # facing east
