@@ -13,7 +13,7 @@ import time
 import pytest
 
 from cinepilot.adapters.zenoh_session import free_tcp_port
-from cinepilot.recorder.mcap_log import read_flight
+from cinepilot.recorder.reader import read_flight
 from sitl.system import free_udp_port, sim_config_text
 from sitl.vehicle import Flavour, MockVehicle, VehicleConfig
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from cinepilot.daemon.engagement import Engagement
-from cinepilot.recorder.mcap_log import read_flight
+from cinepilot.recorder.reader import read_flight
 from cinepilot.tools.chaos import gimbal_message_problem
 from sitl.system import flying_system
 

@@ -27,7 +27,7 @@ from PIL import Image
 from cinepilot.adapters.zenoh_session import free_tcp_port
 from cinepilot.recorder import channels as ch
 from cinepilot.recorder import foxglove as fx
-from cinepilot.recorder.mcap_log import read_flight
+from cinepilot.recorder.reader import read_flight
 from sitl.system import flying_system
 
 pytestmark = pytest.mark.timeout(240)

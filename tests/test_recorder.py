@@ -331,11 +331,11 @@ def test_io_errors_are_counted_and_recovered(
 ) -> None:
     path = tmp_path / "enospc.mcap"
     clock = FakeClock()
-    real_open = mcap_log._open_exclusive
+    real_open = mcap_log.open_exclusive
     rec = FlightRecorder(path, DEFAULT_CHANNELS, clock=clock, max_bytes=64 * 1024)
     # The next segment lands on a full disk: /dev/full fails every write with ENOSPC.
     full_disk = open("/dev/full", "wb")  # noqa: SIM115 - the recorder closes it
-    monkeypatch.setattr(mcap_log, "_open_exclusive", lambda p: full_disk)
+    monkeypatch.setattr(mcap_log, "open_exclusive", lambda p: full_disk)
     i = 0
     while rec.stats.io_errors == 0:
         rec.write("/events", float(i), {"stamp_s": 0.0, "kind": "x", "text": os.urandom(90).hex()})
@@ -345,7 +345,7 @@ def test_io_errors_are_counted_and_recovered(
         rec.write("/events", float(i), SAMPLES["/events"])
         i += 1
     assert rec.stats.dropped >= 10 and "No space" in (rec.stats.last_error or "")
-    monkeypatch.setattr(mcap_log, "_open_exclusive", real_open)
+    monkeypatch.setattr(mcap_log, "open_exclusive", real_open)
     clock.t += mcap_log.IO_RETRY_S
     rec.write("/events", 9999.0, SAMPLES["/events"])
     rec.close()

@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from cinepilot.recorder.mcap_log import read_flight
+from cinepilot.recorder.reader import read_flight
 from tests.conftest import SIM_FLIGHTS
 
 pytestmark = pytest.mark.timeout(600)

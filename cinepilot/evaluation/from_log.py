@@ -18,7 +18,7 @@ from cinepilot.config.model import CinepilotConfig
 from cinepilot.core.geometry import camera_rotation
 from cinepilot.evaluation.offline import FlightLog, TickRecord, _truth_predictions
 from cinepilot.recorder import channels as ch
-from cinepilot.recorder.mcap_log import read_flight
+from cinepilot.recorder.reader import read_flight
 from cinepilot.shots.references import horizon_reference
 from sitl.scene import Scene
 

@@ -42,33 +42,34 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
-import queue
-import re
-import struct
-import threading
 import time
-import zlib
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass, is_dataclass
-from enum import Enum
-from io import BufferedWriter, BytesIO
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from io import BufferedWriter
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import Any
 
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
-from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message
-from mcap.stream_reader import breakup_chunk
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from cinepilot.recorder.channels import DEFAULT_CHANNELS
+from cinepilot.recorder.encoding import encode_payload, stamp_to_ns
+from cinepilot.recorder.errors import (
+    LogExistsError,
+    PayloadError,
+    RecorderClosedError,
+    RecorderConfigError,
+    RecorderError,
+    UnknownChannelError,
+)
+from cinepilot.recorder.segments import (
+    FsyncMode,
+    Syncer,
+    open_exclusive,
+    segment_path,
+    segment_paths,
+)
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 DEFAULT_MAX_BYTES = 128 * 1024 * 1024
 MIN_MAX_BYTES = 64 * 1024
 # A chunk is also closed when it holds this much, so one flush never writes megabytes and
@@ -77,9 +78,6 @@ CHUNK_BYTES = 256 * 1024
 # After an I/O error, try a fresh segment this much later [s]: a full disk rarely heals
 # at once, and retrying on every write would cost a failed open() per message.
 IO_RETRY_S = 5.0
-# Records longer than this in an unfinished file are garbage (a torn length field): our
-# chunks are ~CHUNK_BYTES, so nothing legitimate comes near it.
-_SCAN_RECORD_LIMIT = 64 * 1024 * 1024
 # Bytes a message adds beyond its payload: the Message record (opcode, length, channel id,
 # sequence, two times) inside the chunk, and its MessageIndex entry (time, offset).
 _MESSAGE_OVERHEAD = 9 + 2 + 4 + 8 + 8 + 16
@@ -87,52 +85,6 @@ _MESSAGE_OVERHEAD = 9 + 2 + 4 + 8 + 8 + 16
 _CHUNK_OVERHEAD = 64
 _CHUNK_INDEX_PER_CHANNEL = 10 + 15  # offset-map entry + MessageIndex record header
 _NO_AUTO_CHUNK = 1 << 62  # the recorder closes chunks itself, so it knows their count
-
-
-class RecorderError(RuntimeError):
-    """Base of the recorder's errors."""
-
-
-class RecorderConfigError(RecorderError, ValueError):
-    """Invalid recorder settings or channel definitions."""
-
-
-class UnknownChannelError(RecorderError, LookupError):
-    """A write to a channel that was not declared when the recorder was created."""
-
-    def __init__(self, channel: str, known: list[str]) -> None:
-        super().__init__(f"unknown channel {channel!r}; declared channels: {', '.join(known)}")
-        self.channel = channel
-
-
-class PayloadError(RecorderError, ValueError):
-    """A payload or stamp that cannot be logged (not JSON, missing required fields)."""
-
-
-class RecorderClosedError(RecorderError):
-    """A write after :meth:`FlightRecorder.close`."""
-
-
-class LogExistsError(RecorderError, FileExistsError):
-    """The log file (or one of its numbered segments) exists: logs are never overwritten."""
-
-
-class LogFormatError(RecorderError, ValueError):
-    """The file is not an MCAP log (bad magic) or its closed index is corrupt."""
-
-
-class FsyncMode(str, Enum):
-    """How the recorder makes flushed data durable against a power cut.
-
-    ``BACKGROUND`` (default): ``fdatasync`` on a worker thread, because on an SD card it
-    can take tens of milliseconds and the event loop must keep streaming setpoints.
-    ``INLINE``: in the flush itself (simple, for tests and fast disks). ``OFF``: page cache
-    only; still safe against a process crash, not against power loss.
-    """
-
-    BACKGROUND = "background"
-    INLINE = "inline"
-    OFF = "off"
 
 
 @dataclass(frozen=True)
@@ -147,14 +99,6 @@ class RecorderStats:
     segments_opened: int
     segments_deleted: int
     last_error: str | None
-
-
-class LogMessage(NamedTuple):
-    """One logged message: topic, log time [s] and the decoded JSON payload."""
-
-    channel: str
-    stamp_s: float
-    payload: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -176,178 +120,6 @@ class EncodedSchema:
     encoding: str
     data: bytes
     message_encoding: str
-
-
-# --------------------------------------------------------------------------- encoding
-
-
-def _default(value: Any) -> Any:
-    # numpy arrays and scalars (duck-typed so numpy stays optional), mappings, dataclasses.
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, Mapping):
-        return dict(value)
-    if is_dataclass(value) and not isinstance(value, type):
-        return asdict(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
-
-
-_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), default=_default)
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by None (JSON has no NaN)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {key: _finite(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(item) for item in value]
-    if isinstance(value, (str, int, bool)) or value is None:
-        return value
-    return _finite(_default(value))
-
-
-def encode_payload(payload: Mapping[str, Any]) -> bytes:
-    """Compact UTF-8 JSON of ``payload``; NaN and ±inf become ``null``.
-
-    Raises :class:`PayloadError` if it is not a mapping or holds something JSON cannot carry.
-    """
-    if not isinstance(payload, Mapping):
-        raise PayloadError(f"payload must be a mapping, got {type(payload).__name__}")
-    try:
-        return _ENCODER.encode(payload).encode()
-    except ValueError:
-        pass  # a non-finite float (or a cycle): the slow path below tells them apart
-    except TypeError as exc:
-        raise PayloadError(f"payload is not JSON serialisable: {exc}") from None
-    try:
-        return _ENCODER.encode(_finite(payload)).encode()
-    except (ValueError, TypeError, RecursionError) as exc:
-        raise PayloadError(f"payload is not JSON serialisable: {exc}") from None
-
-
-def _stamp_ns(stamp_s: float) -> int:
-    if not isinstance(stamp_s, (int, float)) or not math.isfinite(stamp_s) or stamp_s < 0.0:
-        raise PayloadError(f"stamp_s must be a finite number >= 0, got {stamp_s!r}")
-    return round(stamp_s * 1e9)
-
-
-# --------------------------------------------------------------------------- segments
-
-
-def segment_path(path: Path, index: int) -> Path:
-    """Path of segment ``index`` of the log started at ``path`` (0 is ``path`` itself)."""
-    if index == 0:
-        return path
-    return path.with_name(f"{path.stem}.{index:03d}{path.suffix}")
-
-
-def segment_paths(path: Path) -> list[Path]:
-    """The existing segments of the log started at ``path``, oldest first."""
-    pattern = re.compile(re.escape(path.stem) + r"\.(\d{3,})" + re.escape(path.suffix) + "$")
-    numbered: list[tuple[int, Path]] = []
-    if path.parent.is_dir():
-        for candidate in path.parent.iterdir():
-            match = pattern.match(candidate.name)
-            if match:
-                numbered.append((int(match.group(1)), candidate))
-    found = [p for _, p in sorted(numbered)]
-    return [path, *found] if path.exists() else found
-
-
-class _Syncer:
-    """Makes flushed data durable, inline or on a worker thread (see :class:`FsyncMode`).
-
-    Jobs run in submission order, and a retired file is closed by the job runner, so a
-    file is never closed under an ``fdatasync`` still queued for it.
-    """
-
-    def __init__(self, mode: FsyncMode) -> None:
-        self.mode = mode
-        self.fsyncs = 0
-        self.errors = 0
-        self.last_error: str | None = None
-        self._sync_queued = False
-        self._jobs: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
-        self._thread: threading.Thread | None = None
-        if mode is FsyncMode.BACKGROUND:
-            self._thread = threading.Thread(target=self._run, name="flight-log-fsync", daemon=True)
-            self._thread.start()
-
-    def sync(self, fd: int) -> None:
-        if self.mode is FsyncMode.OFF:
-            return
-        if self._thread is None:
-            self._do("sync", fd)
-        elif not self._sync_queued:  # a queued, not yet started sync covers newer data too
-            self._sync_queued = True
-            self._jobs.put(("sync", fd))
-
-    def sync_dir(self, directory: Path) -> None:
-        """Persist a new file's directory entry; without it a power cut can lose the file."""
-        self._submit("dir", directory)
-
-    def retire(self, file: IO[bytes]) -> None:
-        """Sync (unless OFF) and close ``file``; the caller must not touch it any more."""
-        self._submit("close", file)
-
-    def stop(self) -> None:
-        """Run every queued job, then end the worker."""
-        if self._thread is not None:
-            self._jobs.put(None)
-            self._thread.join()
-            self._thread = None
-
-    def _submit(self, kind: str, arg: Any) -> None:
-        if self._thread is None:
-            self._do(kind, arg)
-        else:
-            self._jobs.put((kind, arg))
-
-    def _run(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            if job[0] == "sync":
-                self._sync_queued = False  # before the sync: later data needs a new one
-            self._do(*job)
-
-    def _do(self, kind: str, arg: Any) -> None:
-        try:
-            if kind == "sync":
-                self._fdatasync(arg)
-            elif kind == "dir":
-                if self.mode is not FsyncMode.OFF:
-                    fd = os.open(arg, os.O_RDONLY)
-                    try:
-                        os.fsync(fd)
-                    finally:
-                        os.close(fd)
-            else:
-                try:
-                    if self.mode is not FsyncMode.OFF:
-                        self._fdatasync(arg.fileno())
-                finally:
-                    arg.close()
-        except OSError as exc:
-            self.errors += 1
-            self.last_error = f"fsync: {exc}"
-
-    def _fdatasync(self, fd: int) -> None:
-        # fdatasync skips the inode's timestamps but still persists the size, which is
-        # all a reader needs; macOS has only fsync.
-        (getattr(os, "fdatasync", None) or os.fsync)(fd)
-        self.fsyncs += 1
-
-
-def _open_exclusive(path: Path) -> BufferedWriter:
-    """Create ``path`` for writing; never truncate an existing log."""
-    file = open(path, "xb")  # noqa: SIM115 - the recorder owns it across calls
-    if not isinstance(file, BufferedWriter):  # pragma: no cover - open("xb") always is
-        raise RecorderError(f"unexpected file object for {path}")
-    return file
-
-
-# --------------------------------------------------------------------------- recorder
 
 
 class FlightRecorder:
@@ -406,7 +178,7 @@ class FlightRecorder:
         except OSError as exc:
             raise RecorderError(f"cannot create log directory {self._path.parent}: {exc}") from exc
 
-        self._syncer = _Syncer(FsyncMode(fsync))
+        self._syncer = Syncer(FsyncMode(fsync))
         self._file: BufferedWriter | None = None
         self._writer: Writer | None = None
         self._ids: dict[str, int] = {}
@@ -470,7 +242,7 @@ class FlightRecorder:
             raise UnknownChannelError(channel, list(self._specs))
         if spec.message_encoding != "json":
             raise PayloadError(f"{channel} is an encoded channel: use write_encoded")
-        stamp_ns = _stamp_ns(stamp_s)
+        stamp_ns = stamp_to_ns(stamp_s)
         data = encode_payload(payload)
         if not spec.required.issubset(payload):
             missing = sorted(spec.required.difference(payload))
@@ -489,7 +261,7 @@ class FlightRecorder:
             raise UnknownChannelError(channel, list(self._specs))
         if spec.message_encoding == "json":
             raise PayloadError(f"{channel} is a JSON channel: use write")
-        self._add(channel, _stamp_ns(stamp_s), bytes(data))
+        self._add(channel, stamp_to_ns(stamp_s), bytes(data))
 
     def _add(self, channel: str, stamp_ns: int, data: bytes) -> None:
         now = self._clock()
@@ -559,7 +331,7 @@ class FlightRecorder:
     def _open_segment(self) -> None:
         path = segment_path(self._path, self._next_index)
         self._next_index += 1
-        file = _open_exclusive(path)
+        file = open_exclusive(path)
         self._live.append(path)
         self._opened += 1
         try:
@@ -682,132 +454,3 @@ def _channel_specs(channels: Mapping[str, Mapping[str, Any]]) -> dict[str, _Chan
         name = schema.get("title", topic)
         specs[topic] = _ChannelSpec(topic, str(name), data, frozenset(required))
     return specs
-
-
-# --------------------------------------------------------------------------- reading
-
-
-def read_log(path: Path) -> Iterator[LogMessage]:
-    """The JSON messages of one log file in file order: (channel, log time [s], payload).
-
-    A closed file is read through its index; an unfinished one (crash, power cut, still
-    being written) is scanned from the start up to its first incomplete or corrupt record.
-    Raises :class:`LogFormatError` if the file is not MCAP.
-    """
-    with open(path, "rb") as file:
-        if _has_valid_footer(file):
-            yield from _read_indexed(file, path)
-        else:
-            yield from _scan(file, path)
-
-
-def read_flight(path: Path) -> Iterator[LogMessage]:
-    """The messages of every segment of the log started at ``path``, oldest first."""
-    for segment in segment_paths(Path(path)):
-        yield from read_log(segment)
-
-
-def _has_valid_footer(file: IO[bytes]) -> bool:
-    """True if the file ends in a footer whose summary CRC checks out.
-
-    Checked by hand because the seeking reader trusts whatever offsets the last bytes hold:
-    a file cut at an unlucky place could send it reading gigabytes.
-    """
-    size = file.seek(0, os.SEEK_END)
-    footer_len = 9 + 8 + 8 + 4
-    if size < 2 * len(MCAP_MAGIC) + footer_len:
-        return False
-    file.seek(size - len(MCAP_MAGIC) - footer_len)
-    tail = file.read(footer_len + len(MCAP_MAGIC))
-    if tail[footer_len:] != MCAP_MAGIC:
-        return False
-    opcode, length, summary_start, _offsets, crc = struct.unpack("<BQQQI", tail[:footer_len])
-    summary_end = size - len(MCAP_MAGIC) - footer_len
-    if opcode != Opcode.FOOTER or length != 20 or not 8 < summary_start <= summary_end:
-        return False
-    if crc == 0:
-        return True  # written without CRCs: trust it
-    file.seek(summary_start)
-    summary = file.read(summary_end - summary_start)
-    return zlib.crc32(tail[:25], zlib.crc32(summary)) == crc
-
-
-def _read_indexed(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
-    try:
-        file.seek(0)
-        reader = make_reader(file)
-        for _schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.message_encoding != "json":
-                continue
-            yield LogMessage(channel.topic, message.log_time / 1e9, json.loads(message.data))
-    except (McapError, ValueError, struct.error) as exc:
-        raise LogFormatError(f"{path}: corrupt closed log: {exc}") from exc
-
-
-def _scan(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
-    file.seek(0)
-    magic = file.read(len(MCAP_MAGIC))
-    if magic != MCAP_MAGIC and MCAP_MAGIC.startswith(magic.rstrip(b"\0")):
-        # Created, then the crash or a full disk came before the magic was out (a power
-        # cut may leave that as zeros): a log with nothing in it, not a foreign file.
-        return
-    if magic != MCAP_MAGIC:
-        raise LogFormatError(f"{path} is not an MCAP file")
-    topics: dict[int, str] = {}
-    # Channels of other encodings (Foxglove protobuf): known, skipped.
-    encoded: set[int] = set()
-    while True:
-        head = file.read(9)
-        if len(head) < 9:
-            return
-        opcode, length = struct.unpack("<BQ", head)
-        # Opcode 0 is reserved: zero-filled blocks past the last write after a power cut.
-        if opcode == 0 or length > _SCAN_RECORD_LIMIT:
-            return
-        body = file.read(length)
-        if len(body) < length:
-            return  # the record the crash interrupted
-        if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-            return
-        if opcode == Opcode.CHANNEL:
-            channel = Channel.read(ReadDataStream(BytesIO(body)))
-            topics[channel.id] = channel.topic
-            if channel.message_encoding != "json":
-                encoded.add(channel.id)
-        elif opcode == Opcode.MESSAGE:
-            message = Message.read(ReadDataStream(BytesIO(body)), length)
-            if message.channel_id in encoded:
-                continue
-            decoded = _decode(topics, message)
-            if decoded is None:
-                return
-            yield decoded
-        elif opcode == Opcode.CHUNK:
-            try:
-                chunk = Chunk.read(ReadDataStream(BytesIO(body)))
-                records = breakup_chunk(chunk, validate_crc=True)
-            except (McapError, ValueError, struct.error, RuntimeError, zstandard.ZstdError):
-                return  # a chunk that fails its CRC or decompression is torn, not data
-            for record in records:
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                    if record.message_encoding != "json":
-                        encoded.add(record.id)
-                elif isinstance(record, Message):
-                    if record.channel_id in encoded:
-                        continue
-                    decoded = _decode(topics, record)
-                    if decoded is None:
-                        return
-                    yield decoded
-
-
-def _decode(topics: Mapping[int, str], message: Message) -> LogMessage | None:
-    topic = topics.get(message.channel_id)
-    if topic is None:
-        return None  # a message before its channel: not a file this recorder wrote intact
-    try:
-        payload = json.loads(message.data)
-    except ValueError:
-        return None
-    return LogMessage(topic, message.log_time / 1e9, payload)

@@ -5,7 +5,7 @@ targets comes from the simulator's scene, which is deterministic for a seed), pl
 only a log can tell: its channels and message counts, how long it runs, the engagement
 timeline from ``/status`` and ``/events``, how many commands went out and the solve-time
 distribution of the logged plans. A log cut short by a crash is read up to its last
-intact record (:func:`cinepilot.recorder.mcap_log.read_flight`), so it reports too.
+intact record (:func:`cinepilot.recorder.reader.read_flight`), so it reports too.
 
 Times are on the daemon's clock (seconds since its epoch: the MCAP log time), except
 sequence windows and plot axes, which are script time like ``evaluate``'s.
@@ -330,7 +330,7 @@ def report(log: Path, config_path: Path, seed: int, out: Path, frames: bool) -> 
     from cinepilot.config.errors import ConfigError
     from cinepilot.config.loader import load_config
     from cinepilot.evaluation.from_log import flight_from_log, read_contents
-    from cinepilot.recorder.mcap_log import MCAP_MAGIC, LogFormatError
+    from cinepilot.recorder.reader import MCAP_MAGIC, LogFormatError
     from sitl.scene import Scene
 
     if not log.is_file():
