@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pydantic import Field, StrictBool, StrictStr, ValidationInfo, field_validator, model_validator
 
-from cinepilot.config.types import PositiveReal, Section
+from cinepilot.config.types import PositiveReal, Section, resolve_file
 
 _LISTEN = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$")
 
@@ -45,13 +45,6 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
-
-
-def _file(value: Path | None, info: ValidationInfo, what: str) -> Path | None:
-    # Imported here: the config model imports this module.
-    from cinepilot.config.model import _resolve_file
-
-    return _resolve_file(value, info, what)
 
 
 def _check_listen(v: str) -> str:
@@ -86,7 +79,7 @@ class ConsoleConfig(Section):
     @field_validator("tls_certificate", "tls_private_key", "credentials_file", "zenoh_config_file")
     @classmethod
     def _files(cls, v: Path | None, info: ValidationInfo) -> Path | None:
-        return _file(v, info, str(info.field_name).replace("_", " "))
+        return resolve_file(v, info, str(info.field_name).replace("_", " "))
 
     @model_validator(mode="after")
     def _tls_pair(self) -> ConsoleConfig:
@@ -125,7 +118,7 @@ class FoxgloveConfig(Section):
     @field_validator("tls_certificate", "tls_private_key")
     @classmethod
     def _files(cls, v: Path | None, info: ValidationInfo) -> Path | None:
-        return _file(v, info, str(info.field_name).replace("_", " "))
+        return resolve_file(v, info, str(info.field_name).replace("_", " "))
 
     @model_validator(mode="after")
     def _network_needs_tls(self) -> FoxgloveConfig:

@@ -1,4 +1,4 @@
-"""Constrained scalar types shared by the config sections.
+"""Constrained scalar types and helpers shared by the config sections.
 
 Scalars are strict: TOML already types its values, so a string where a number belongs,
 or ``"yes"`` where a boolean belongs, is a mistake to report rather than to coerce.
@@ -8,9 +8,10 @@ Integers are accepted where a float is expected (``dt_s = 1`` means 1.0 s).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Annotated
 
-from pydantic import AfterValidator, ConfigDict, Field
+from pydantic import AfterValidator, ConfigDict, Field, ValidationInfo
 from pydantic import BaseModel as _PydanticBaseModel
 
 from cinepilot.shots.script import MAX_WEIGHT
@@ -43,3 +44,17 @@ Weight = Annotated[float, Field(strict=True, ge=0.0, le=MAX_WEIGHT)]
 Normalised = Annotated[float, Field(strict=True, ge=0.0, le=1.0)]
 #: Names that appear in Zenoh keys and in shot scripts: letters, digits, '_' and '-'.
 Identifier = Annotated[str, Field(strict=True, pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
+def resolve_file(value: Path | None, info: ValidationInfo, what: str) -> Path | None:
+    """Resolve a path against the config file's folder and, when asked, require it exists."""
+    if value is None:
+        return None
+    context = info.context or {}
+    base = context.get("base_dir")
+    path = value.expanduser()
+    if not path.is_absolute() and base is not None:
+        path = Path(base) / path
+    if context.get("check_files", False) and not path.is_file():
+        raise ValueError(f"{what} {str(path)!r} does not exist or is not a file")
+    return path
