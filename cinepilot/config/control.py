@@ -14,7 +14,7 @@ from typing import Literal
 
 from pydantic import Field, StrictBool, StrictInt, ValidationInfo, field_validator
 
-from cinepilot.config.types import NonNegativeReal, PositiveReal, Real, Section, Weight
+from cinepilot.config.types import NonNegativeReal, PositiveReal, Real, Section, Weight, build
 from cinepilot.control.settings import (
     Bounds,
     MpcSettings,
@@ -107,6 +107,14 @@ class MpcConfig(Section):
         return v
 
 
+#: A bound that must exceed another of the table: the other, and the unit its value reads in.
+_LOWER = {
+    "gimbal_pitch_max_rad": ("gimbal_pitch_min_rad", ""),
+    "altitude_ceiling_m": ("altitude_floor_m", " m"),
+    "geofence_radius_m": ("min_target_distance_m", " m"),
+}
+
+
 class SafetyConfig(Section):
     """Limits every plan and every setpoint respects."""
 
@@ -149,41 +157,19 @@ class SafetyConfig(Section):
     """Fastest descent, m/s (default: max_speed_m_s; ArduPilot WPNAV_SPEED_DN, PX4
     MPC_Z_VEL_MAX_DN)."""
 
-    @field_validator("gimbal_pitch_max_rad")
+    @field_validator("gimbal_pitch_max_rad", "altitude_ceiling_m", "geofence_radius_m")
     @classmethod
-    def _pitch(cls, v: float, info: ValidationInfo) -> float:
-        low = info.data.get("gimbal_pitch_min_rad")
+    def _above_its_lower(cls, v: float, info: ValidationInfo) -> float:
+        lower, unit = _LOWER[str(info.field_name)]
+        low = info.data.get(lower)
         if low is not None and v <= low:
-            raise ValueError(f"must exceed gimbal_pitch_min_rad ({low})")
-        return v
-
-    @field_validator("altitude_ceiling_m")
-    @classmethod
-    def _ceiling(cls, v: float, info: ValidationInfo) -> float:
-        floor = info.data.get("altitude_floor_m")
-        if floor is not None and v <= floor:
-            raise ValueError(f"must exceed altitude_floor_m ({floor} m)")
-        return v
-
-    @field_validator("geofence_radius_m")
-    @classmethod
-    def _fence(cls, v: float, info: ValidationInfo) -> float:
-        near = info.data.get("min_target_distance_m")
-        if near is not None and v <= near:
-            raise ValueError(f"must exceed min_target_distance_m ({near} m)")
+            raise ValueError(f"must exceed {lower} ({low}{unit})")
         return v
 
     def safety_limits(self) -> SafetyLimits:
-        return SafetyLimits(
-            max_speed_m_s=self.max_speed_m_s,
-            max_acceleration_m_s2=self.max_acceleration_m_s2,
-            max_gimbal_rate_rad_s=self.max_gimbal_rate_rad_s,
+        return build(
+            SafetyLimits,
+            self,
             gimbal_pitch_rad=Bounds(self.gimbal_pitch_min_rad, self.gimbal_pitch_max_rad),
-            max_camera_roll_rad=self.max_camera_roll_rad,
-            min_target_distance_m=self.min_target_distance_m,
             altitude_m=Bounds(self.altitude_floor_m, self.altitude_ceiling_m),
-            geofence_radius_m=self.geofence_radius_m,
-            max_vertical_acceleration_m_s2=self.max_vertical_acceleration_m_s2,
-            max_climb_rate_m_s=self.max_climb_rate_m_s,
-            max_descent_rate_m_s=self.max_descent_rate_m_s,
         )

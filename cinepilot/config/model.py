@@ -32,7 +32,7 @@ from cinepilot.config.links import VehicleConfig, ZenohConfig
 from cinepilot.config.optics import CameraConfig, LensConfig
 from cinepilot.config.shots_model import ShotsConfig
 from cinepilot.config.targets import TargetConfig, TrackerConfig
-from cinepilot.config.types import Section
+from cinepilot.config.types import Section, build
 from cinepilot.control.settings import LensLimits, MpcSettings, RegularisationWeights, SafetyLimits
 from cinepilot.core.camera import CameraModel
 from cinepilot.estimation.settings import TrackerSettings
@@ -95,16 +95,7 @@ class CinepilotConfig(Section):
         return self.safety.safety_limits()
 
     def regularisation_weights(self) -> RegularisationWeights:
-        r = self.mpc.regularisation
-        return RegularisationWeights(
-            acceleration=r.acceleration,
-            gimbal_rate=r.gimbal_rate,
-            focal_rate=r.focal_rate,
-            focus_rate=r.focus_rate,
-            f_number_rate=r.f_number_rate,
-            camera_roll=r.camera_roll,
-            velocity_match=r.velocity_match,
-        )
+        return build(RegularisationWeights, self.mpc.regularisation)
 
     def to_tracker_settings(self) -> TrackerSettings:
         """The tracker's settings: this file's noise and timing, and per target the body
@@ -118,12 +109,9 @@ class CinepilotConfig(Section):
                 x, y, z = (float(c) for c in geometry.offset_frd_m(name))
                 points[name] = (x, y, z)
             per_target[geometry.target_id] = points
-        t = self.tracker
-        return TrackerSettings(
-            position_std_m=t.position_std_m,
-            heading_std_rad=t.heading_std_rad,
-            tilt_std_rad=t.tilt_std_rad,
-            stale_after_s=t.stale_after_s,
+        return build(
+            TrackerSettings,
+            self.tracker,
             # Targets this file does not know get no body points.
             body_points_frd_m={},
             target_body_points_frd_m=per_target,

@@ -11,7 +11,7 @@ from typing import Literal
 
 from pydantic import Field, StrictInt, ValidationInfo, field_validator
 
-from cinepilot.config.types import PositiveReal, Section
+from cinepilot.config.types import PositiveReal, Section, build
 from cinepilot.control.settings import (
     Bounds,
     LensLimits,
@@ -49,13 +49,7 @@ class CameraConfig(Section):
         return v
 
     def camera_model(self) -> CameraModel:
-        return CameraModel(
-            width_px=self.width_px,
-            height_px=self.height_px,
-            sensor_width_mm=self.sensor_width_mm,
-            sensor_height_mm=self.sensor_height_mm,
-            coc_mm=self.coc_mm,
-        )
+        return build(CameraModel, self)
 
 
 def _check_range(v: tuple[float, float], unit: str) -> tuple[float, float]:
@@ -92,10 +86,10 @@ class LensConfig(Section):
     """Who drives the lens: 'zenoh' (lens controller), 'mavlink_camera' (zoom and focus by
     MAVLink camera protocol, iris over Zenoh) or 'none' (a fixed lens: pin every range)."""
 
-    @field_validator("focal_length_range_mm")
+    @field_validator("focal_length_range_mm", "f_number_range")
     @classmethod
-    def _focal_range(cls, v: tuple[float, float]) -> tuple[float, float]:
-        return _check_range(v, "mm")
+    def _range(cls, v: tuple[float, float], info: ValidationInfo) -> tuple[float, float]:
+        return _check_range(v, "mm" if info.field_name == "focal_length_range_mm" else "")
 
     @field_validator("focus_distance_range_m")
     @classmethod
@@ -108,11 +102,6 @@ class LensConfig(Section):
                 f"({focal[1]} mm): the thin-lens model cannot focus closer than f"
             )
         return v
-
-    @field_validator("f_number_range")
-    @classmethod
-    def _aperture_range(cls, v: tuple[float, float]) -> tuple[float, float]:
-        return _check_range(v, "")
 
     @field_validator("backend")
     @classmethod

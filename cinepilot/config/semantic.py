@@ -27,6 +27,7 @@ from cinepilot.config.shots_model import (
     TargetShotConfig,
     WeightsConfig,
 )
+from cinepilot.config.types import build
 from cinepilot.control.settings import MpcSettings, SettingsError
 from cinepilot.estimation.settings import TrackerSettings
 from cinepilot.shots.errors import PresetError, ShotError
@@ -466,21 +467,12 @@ class _Checker:
             )
         m = config.mpc
         try:
-            return MpcSettings(
-                dt_s=m.dt_s,
+            return build(
+                MpcSettings,
+                m,
                 horizon=m.horizon_steps,
-                solver=m.solver,
-                time_budget_s=m.time_budget_s,
-                max_iterations=m.max_iterations,
-                max_iterations_cold=m.max_iterations_cold,
-                tolerance=m.tolerance,
-                barrier_init=m.barrier_init,
-                compiled=m.compiled,
-                mode=m.mode,
-                rti_iterations=m.rti_iterations,
                 max_targets=len(config.targets),
                 max_points_per_target=slots if slots is not None else needed,
-                rotation_norm_smoothing=m.rotation_norm_smoothing,
                 image_huber_px=m.image_huber_px or None,
                 regularisation=config.regularisation_weights(),
                 lens=config.lens_limits(),

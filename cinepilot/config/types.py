@@ -7,9 +7,10 @@ Integers are accepted where a float is expected (``dt_s = 1`` means 1.0 s).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, TypeVar
 
 from pydantic import AfterValidator, ConfigDict, Field, ValidationInfo
 from pydantic import BaseModel as _PydanticBaseModel
@@ -58,3 +59,17 @@ def resolve_file(value: Path | None, info: ValidationInfo, what: str) -> Path | 
     if context.get("check_files", False) and not path.is_file():
         raise ValueError(f"{what} {str(path)!r} does not exist or is not a file")
     return path
+
+
+_Built = TypeVar("_Built")
+
+
+def build(target: type[_Built], section: Section, **overrides: Any) -> _Built:
+    """The dataclass ``target`` from ``section``'s fields of the same name, then ``overrides``.
+
+    A table names a setting as the code does, so a setting is copied by name once here
+    rather than listed by hand in every builder, where one could be forgotten.
+    """
+    names = {f.name for f in dataclasses.fields(target)}  # type: ignore[arg-type]
+    values = {name: getattr(section, name) for name in type(section).model_fields if name in names}
+    return target(**(values | overrides))
