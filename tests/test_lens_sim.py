@@ -124,26 +124,6 @@ def test_unknown_fields_rejected(key: str) -> None:
     assert info.value.reason is Reason.UNKNOWN_FIELD
 
 
-@pytest.mark.parametrize(
-    ("payload", "reason"),
-    [
-        (b"\xff\xfe", Reason.MALFORMED),
-        (b"{", Reason.MALFORMED),
-        (b"", Reason.MALFORMED),
-        (b"[1, 2]", Reason.NOT_OBJECT),
-        (b"3", Reason.NOT_OBJECT),
-        (b'{"schema": "cinepilot/lens_state/1", "schema": "x"}', Reason.MALFORMED),
-        (b'{"stamp_s": 1}', Reason.SCHEMA),
-        (b" " * 5000, Reason.MALFORMED),
-        (b"[" * 1500 + b"]" * 1500, Reason.MALFORMED),
-    ],
-)
-def test_bad_payloads_rejected(payload: bytes, reason: Reason) -> None:
-    with pytest.raises(MessageError) as info:
-        parse_lens_state(payload)
-    assert info.value.reason is reason
-
-
 def test_nan_literal_and_schema_mix_ups_rejected() -> None:
     text = json.dumps(state_message(f_number=math.nan))
     assert "NaN" in text

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 
 import pytest
 
@@ -13,6 +14,7 @@ from cinepilot.estimation.settings import TrackerSettings
 from cinepilot.messages import lens, strict_json, targets
 from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.shots import (
+    MAX_SHOT_BYTES,
     SHOT_SCHEMA,
     SHOT_VERDICT_SCHEMA,
     encode_shot_message,
@@ -33,15 +35,45 @@ def test_reason_values_are_the_counter_keys() -> None:
     assert {r.value for r in Reason} == COUNTER_KEYS
 
 
-def test_every_parser_raises_the_one_error() -> None:
-    for parse in (targets.parse_track, lens.parse_lens_state, lens.parse_lens_command):
-        with pytest.raises(MessageError) as info:
-            parse(b"{")
-        assert info.value.reason is Reason.MALFORMED
+PARSERS: dict[str, tuple[Callable[[bytes], object], int]] = {
+    "target": (targets.parse_track, targets.MAX_PAYLOAD_BYTES),
+    "lens_state": (lens.parse_lens_state, lens.MAX_PAYLOAD_BYTES),
+    "lens_command": (lens.parse_lens_command, lens.MAX_PAYLOAD_BYTES),
+    "shot": (parse_shot_message, MAX_SHOT_BYTES),
+}
+#: Payloads every schema rejects for the same reason (the strict decoder's and the
+#: envelope's), with the schema's size limit standing for ``LIMIT``.
+BAD_PAYLOADS = [
+    (b"\xff\xfe", Reason.MALFORMED),
+    (b"\xff\xfe{}", Reason.MALFORMED),
+    (b"{", Reason.MALFORMED),
+    (b"{not json", Reason.MALFORMED),
+    (b"", Reason.MALFORMED),
+    (b'{"schema": "a", "schema": "x"}', Reason.MALFORMED),
+    (b"[" * 1500 + b"]" * 1500, Reason.MALFORMED),
+    (b"[" * 100_000, Reason.MALFORMED),
+    ("LIMIT", Reason.MALFORMED),
+    (b'{"schema": "x", "stamp_s": NaN}', Reason.NON_FINITE),
+    (b'{"schema": "x", "stamp_s": Infinity}', Reason.NON_FINITE),
+    (b"[1, 2]", Reason.NOT_OBJECT),
+    (b"42", Reason.NOT_OBJECT),
+    (b'"text"', Reason.NOT_OBJECT),
+    (b'{"stamp_s": 1}', Reason.SCHEMA),
+]
+
+
+@pytest.mark.parametrize("schema", sorted(PARSERS))
+@pytest.mark.parametrize(("payload", "reason"), BAD_PAYLOADS)
+def test_every_parser_rejects_bad_bytes_with_the_one_error(
+    schema: str, payload: bytes | str, reason: Reason
+) -> None:
+    parse, limit = PARSERS[schema]
+    raw = b" " * (limit + 1) if payload == "LIMIT" else payload
+    assert isinstance(raw, bytes)
     with pytest.raises(MessageError) as info:
-        parse_shot_message(b"{")
-    assert info.value.reason is Reason.MALFORMED
-    assert str(info.value) == f"malformed: {info.value.detail}"
+        parse(raw)
+    assert info.value.reason is reason
+    assert str(info.value) == f"{reason.value}: {info.value.detail}"
 
 
 @pytest.mark.parametrize(
@@ -79,8 +111,6 @@ def test_encode_refuses_non_finite() -> None:
         (b'{"schema": "cinepilot/shot/1", "shots": {}, "x": 1}', Reason.UNKNOWN_FIELD),
         (b'{"schema": "cinepilot/shot/1"}', Reason.MISSING_FIELD),
         (b'{"schema": "cinepilot/shot/1", "shots": []}', Reason.TYPE),
-        (b'{"schema": "cinepilot/shot/1", "shots": {"a": NaN}}', Reason.NON_FINITE),
-        (b" " * (256 * 1024 + 1), Reason.MALFORMED),
     ],
 )
 def test_shot_envelope_rejects(payload: bytes, reason: Reason) -> None:

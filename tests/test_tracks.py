@@ -191,24 +191,6 @@ def test_id_must_match_the_key() -> None:
     assert reason_of(ned_message(), expected_id="woman") is Reason.ID
 
 
-@pytest.mark.parametrize(
-    ("raw", "reason"),
-    [
-        (b'{"schema": "cinepilot/target/1", "stamp_s": NaN}', Reason.NON_FINITE),
-        (b'{"schema": "cinepilot/target/1", "stamp_s": Infinity}', Reason.NON_FINITE),
-        (b'{"schema": "cinepilot/target/1", "schema": "x"}', Reason.MALFORMED),
-        (b"\xff\xfe{}", Reason.MALFORMED),
-        (b"{not json", Reason.MALFORMED),
-        (b"[" * 100_000, Reason.MALFORMED),
-        (b"[" * 50_000 + b"]" * 50_000, Reason.MALFORMED),
-        (b"42", Reason.NOT_OBJECT),
-        (b'"text"', Reason.NOT_OBJECT),
-    ],
-)
-def test_bad_payload_bytes(raw: bytes, reason: Reason) -> None:
-    assert reason_of(raw) is reason
-
-
 def test_deep_nesting_within_the_size_limit() -> None:
     raw = b'{"schema": "cinepilot/target/1", "position": ' + b"[" * 30_000 + b"]" * 30_000 + b"}"
     assert len(raw) < 64 * 1024

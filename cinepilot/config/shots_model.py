@@ -57,6 +57,13 @@ class _FocusBase(Section):
     far_weight: Weight | None = None
     """Weight of the far-limit term; default: shots.default_weights.far_weight."""
 
+    # Every objective with offsets from a target's distance (relative, isolate, rack)
+    # declares near_offset_m before far_offset_m, so the near one is in info.data here.
+    @field_validator("far_offset_m", check_fields=False)
+    @classmethod
+    def _far_after_near(cls, v: float, info: ValidationInfo) -> float:
+        return _check_offsets(info.data.get("near_offset_m"), v)
+
 
 class RelativeFocusConfig(_FocusBase):
     """Near/far limits at signed offsets (m) from a target's distance to the camera."""
@@ -69,11 +76,6 @@ class RelativeFocusConfig(_FocusBase):
     far_offset_m: RealOrInf
     """Signed offset of the far limit, metres, or inf (paper seq. 3: 1.0)."""
 
-    @field_validator("far_offset_m")
-    @classmethod
-    def _far_after_near(cls, v: float, info: ValidationInfo) -> float:
-        return _check_offsets(info.data.get("near_offset_m"), v)
-
 
 class IsolateFocusConfig(_FocusBase):
     """Only one target sharp: a shallow depth of field around it."""
@@ -85,11 +87,6 @@ class IsolateFocusConfig(_FocusBase):
     """Signed offset of the near limit from the target's distance, metres."""
     far_offset_m: Real = 0.5
     """Signed offset of the far limit from the target's distance, metres."""
-
-    @field_validator("far_offset_m")
-    @classmethod
-    def _far_after_near(cls, v: float, info: ValidationInfo) -> float:
-        return _check_offsets(info.data.get("near_offset_m"), v)
 
 
 class DeepFocusConfig(_FocusBase):
@@ -126,11 +123,6 @@ class RackFocusConfig(_FocusBase):
             raise ValueError("a rack focus goes from one target to another: use two ids")
         return v
 
-    @field_validator("far_offset_m")
-    @classmethod
-    def _far_after_near(cls, v: float, info: ValidationInfo) -> float:
-        return _check_offsets(info.data.get("near_offset_m"), v)
-
 
 class ExplicitFocusConfig(_FocusBase):
     """Near and far limits in metres from the camera."""
@@ -143,7 +135,7 @@ class ExplicitFocusConfig(_FocusBase):
 
     @field_validator("far_m")
     @classmethod
-    def _far_after_near(cls, v: float, info: ValidationInfo) -> float:
+    def _far_m_after_near_m(cls, v: float, info: ValidationInfo) -> float:
         near = info.data.get("near_m")
         if near is not None and v <= near:
             raise ValueError(f"far_m must exceed near_m ({near}) or be inf")

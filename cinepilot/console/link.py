@@ -100,6 +100,14 @@ def validate_payload(
         return None, (Issue("(message)", "(the shot message)", exc.detail),)
 
 
+async def cancel_and_wait(task: asyncio.Task[None] | None) -> None:
+    """Cancel ``task`` (if any) and wait until it has finished unwinding."""
+    if task is not None:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
 def ground_session_config(config: CinepilotConfig) -> zenoh.Config:
     """The Zenoh config of a ground tool's session (see the module docstring)."""
     if config.console.zenoh_config_file is not None:
@@ -209,11 +217,8 @@ class GroundLink:
         await self._consume()
 
     async def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+        await cancel_and_wait(self._task)
+        self._task = None
         for pending in self._pending.values():
             for fut in pending.futures:
                 fut.cancel()
@@ -428,6 +433,7 @@ __all__ = [
     "Issue",
     "TrackSeen",
     "Verdict",
+    "cancel_and_wait",
     "ground_session_config",
     "validate_payload",
 ]

@@ -41,7 +41,7 @@ from aiohttp import WSMsgType, web
 
 from cinepilot.config.ground import is_loopback
 from cinepilot.config.model import CinepilotConfig
-from cinepilot.console.link import GroundLink, GroundLinkError
+from cinepilot.console.link import GroundLink, GroundLinkError, cancel_and_wait
 from cinepilot.console.view import (
     TargetNow,
     camera_pose_at,
@@ -174,11 +174,8 @@ class ConsoleServer:
         self._task = asyncio.create_task(self._broadcast())
 
     async def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+        await cancel_and_wait(self._task)
+        self._task = None
         for ws in list(self._sockets):
             await ws.close()
         if self._runner is not None:

@@ -29,9 +29,25 @@ def _window(log: FlightLog, start_s: float, end_s: float):  # type: ignore[no-un
     return [t for t in log.ticks if start_s <= t.t_s <= end_s]
 
 
-def _mark(ax, start_s: float, end_s: float) -> None:  # type: ignore[no-untyped-def]
+def _label(  # type: ignore[no-untyped-def]
+    ax, start_s: float, end_s: float, title: str, ylabel: str | None = None,
+    legend_columns: int = 1,
+) -> None:  # fmt: skip
+    """The sequence's window marked, the time axis, the legend and the title."""
     for x in (start_s, end_s):
         ax.axvline(x, color="0.5", linestyle="--", linewidth=0.8)
+    ax.set_xlabel("time [s]")
+    if ylabel is not None:
+        ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7, ncol=legend_columns)
+    ax.set_title(title)
+
+
+def _save(plt, fig, out: Path) -> Path:  # type: ignore[no-untyped-def]
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def plot_depth_of_field(
@@ -59,23 +75,20 @@ def plot_depth_of_field(
             label="D_n desired")  # fmt: skip
     ax.plot(t, [min(k.true_reference.focus.far_m, 40.0) for k in ticks], "--", color="tab:blue",
             alpha=0.6, label="D_f desired")  # fmt: skip
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("distance [m] (far capped at 40)")
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title("Depth of field")
+    _label(
+        ax,
+        start_s,
+        end_s,
+        "Depth of field",
+        ylabel="distance [m] (far capped at 40)",
+        legend_columns=2,
+    )
     ax = axes[1]
     ax.plot(t, [k.focal_length_mm for k in ticks], label="focal length [mm]")
     ax.plot(t, [k.focus_distance_m * 10 for k in ticks], label="focus distance [dm]")
     ax.plot(t, [k.f_number * 10 for k in ticks], label="f-number x10")
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.legend(fontsize=7)
-    ax.set_title("CineMPC intrinsics")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    _label(ax, start_s, end_s, "CineMPC intrinsics")
+    return _save(plt, fig, out)
 
 
 def plot_composition(
@@ -90,10 +103,7 @@ def plot_composition(
         ticks = _window(log, log.t_start_s, end_s)
         ax.semilogy([k.t_s for k in ticks], [max(j_image(k, camera), 1e-3) for k in ticks], style,
                     label=f"J_im {log.controller}")  # fmt: skip
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.legend(fontsize=7)
-    ax.set_title("Composition cost")
+    _label(ax, start_s, end_s, "Composition cost")
     ax = axes[1]
     ticks = _window(cine, cine.t_start_s, end_s)
     t = [k.t_s for k in ticks]
@@ -122,11 +132,7 @@ def plot_composition(
         ax.plot(t, us, "--", alpha=0.6)
         ax.plot(t, v, label=f"v {name}")
         ax.plot(t, vs, "--", alpha=0.6)
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("pixels")
-    ax.legend(fontsize=7)
-    ax.set_title(f"{target_id}: image coordinates (dashed: desired)")
+    _label(ax, start_s, end_s, f"{target_id}: image coordinates (dashed: desired)", ylabel="pixels")
     ax = axes[2]
     acc = np.array([np.linalg.norm(k.inputs[0:3]) for k in ticks])
     omega = np.array([np.linalg.norm(k.inputs[3:6]) for k in ticks])
@@ -134,14 +140,8 @@ def plot_composition(
     for arr, label in ((acc, "|a|"), (omega, "|Omega|"), (vf, "v_f")):
         scale = max(float(np.max(np.abs(arr))), 1e-9)
         ax.plot(t, arr / scale, label=f"{label} (/{scale:.2g})")
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.legend(fontsize=7)
-    ax.set_title("Actuators (normalised)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    _label(ax, start_s, end_s, "Actuators (normalised)")
+    return _save(plt, fig, out)
 
 
 def plot_relative_pose(cine: FlightLog, base: FlightLog | None, start_s: float, end_s: float,
@@ -154,11 +154,7 @@ def plot_relative_pose(cine: FlightLog, base: FlightLog | None, start_s: float, 
         ticks = _window(log, log.t_start_s, end_s)
         errs = [max(rotation_errors(k), default=np.nan) for k in ticks]
         ax.plot([k.t_s for k in ticks], errs, style, label=f"rotation error {log.controller}")
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("||R_dt^T - R*||_F")
-    ax.legend(fontsize=7)
-    ax.set_title("Relative rotation error")
+    _label(ax, start_s, end_s, "Relative rotation error", ylabel="||R_dt^T - R*||_F")
     ax = axes[1]
     ticks = _window(cine, cine.t_start_s, end_s)
     t = [k.t_s for k in ticks]
@@ -173,15 +169,8 @@ def plot_relative_pose(cine: FlightLog, base: FlightLog | None, start_s: float, 
     for j, name in enumerate(("roll", "pitch", "yaw")):
         ax.plot(t, np.unwrap(actual[:, j]) if j == 2 else actual[:, j], label=name)
         ax.plot(t, desired_a[:, j], "--", alpha=0.6)
-    _mark(ax, start_s, end_s)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("rad")
-    ax.legend(fontsize=7)
-    ax.set_title("Camera orientation (dashed: desired)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    _label(ax, start_s, end_s, "Camera orientation (dashed: desired)", ylabel="rad")
+    return _save(plt, fig, out)
 
 
 __all__ = ["FAR_CAP_M", "plot_composition", "plot_depth_of_field", "plot_relative_pose"]

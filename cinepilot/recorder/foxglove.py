@@ -193,27 +193,33 @@ def _frustum(inp: SceneInputs) -> fm.SceneEntity | None:
     )
 
 
+def _world_line(
+    ts: fm.Timestamp,
+    entity_id: str,
+    kind: fm.LinePrimitiveLineType,
+    thickness: float,
+    points: list[fm.Point3],
+    color: fm.Color,
+) -> fm.SceneEntity:
+    """One line primitive in the world frame, as its own entity."""
+    identity = fm.Pose(position=fm.Vector3(), orientation=fm.Quaternion(w=1.0))
+    line = fm.LinePrimitive(
+        type=kind, thickness=thickness, pose=identity, points=points, color=color
+    )
+    return fm.SceneEntity(timestamp=ts, frame_id=WORLD, id=entity_id, lines=[line])
+
+
 def scene(inp: SceneInputs) -> fm.SceneUpdate:
     """Vehicle, camera frustum, targets, planned path, geofence and home."""
     ts = _time(inp.stamp_s)
     entities = []
     identity = fm.Pose(position=fm.Vector3(), orientation=fm.Quaternion(w=1.0))
     entities.append(
-        fm.SceneEntity(
-            timestamp=ts,
-            frame_id=WORLD,
-            id="geofence",
-            lines=[
-                fm.LinePrimitive(
-                    type=fm.LinePrimitiveLineType.LineLoop,
-                    thickness=0.08,
-                    pose=identity,
-                    points=_circle([0.0, 0.0, 0.0], inp.geofence_radius_m),
-                    color=_color(0.94, 0.33, 0.31),
-                )
-            ],
+        _world_line(
+            ts, "geofence", fm.LinePrimitiveLineType.LineLoop, 0.08,
+            _circle([0.0, 0.0, 0.0], inp.geofence_radius_m), _color(0.94, 0.33, 0.31),
         )
-    )
+    )  # fmt: skip
     entities.append(
         fm.SceneEntity(
             timestamp=ts,
@@ -249,21 +255,11 @@ def scene(inp: SceneInputs) -> fm.SceneUpdate:
         entities.append(frustum)
     if inp.plan_positions_ned_m is not None and len(inp.plan_positions_ned_m):
         entities.append(
-            fm.SceneEntity(
-                timestamp=ts,
-                frame_id=WORLD,
-                id="plan",
-                lines=[
-                    fm.LinePrimitive(
-                        type=fm.LinePrimitiveLineType.LineStrip,
-                        thickness=0.06,
-                        pose=identity,
-                        color=_color(0.31, 0.76, 0.97),
-                        points=[_point(p) for p in inp.plan_positions_ned_m],
-                    )
-                ],
+            _world_line(
+                ts, "plan", fm.LinePrimitiveLineType.LineStrip, 0.06,
+                [_point(p) for p in inp.plan_positions_ned_m], _color(0.31, 0.76, 0.97),
             )
-        )
+        )  # fmt: skip
     for t in inp.targets:
         spheres = [
             fm.SpherePrimitive(

@@ -111,6 +111,21 @@ def _scan(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
     topics: dict[int, str] = {}
     # Channels of other encodings (Foxglove protobuf): known, skipped.
     encoded: set[int] = set()
+    for record in _records(file):
+        if isinstance(record, Channel):
+            topics[record.id] = record.topic
+            if record.message_encoding != "json":
+                encoded.add(record.id)
+        elif record.channel_id not in encoded:
+            decoded = _decode(topics, record)
+            if decoded is None:
+                return
+            yield decoded
+
+
+def _records(file: IO[bytes]) -> Iterator[Channel | Message]:
+    """The channels and messages after the magic, top-level or inside chunks, up to the
+    first record that is incomplete, zero-filled, a data end or a torn chunk."""
     while True:
         head = file.read(9)
         if len(head) < 9:
@@ -125,36 +140,16 @@ def _scan(file: IO[bytes], path: Path) -> Iterator[LogMessage]:
         if opcode in (Opcode.DATA_END, Opcode.FOOTER):
             return
         if opcode == Opcode.CHANNEL:
-            channel = Channel.read(ReadDataStream(BytesIO(body)))
-            topics[channel.id] = channel.topic
-            if channel.message_encoding != "json":
-                encoded.add(channel.id)
+            yield Channel.read(ReadDataStream(BytesIO(body)))
         elif opcode == Opcode.MESSAGE:
-            message = Message.read(ReadDataStream(BytesIO(body)), length)
-            if message.channel_id in encoded:
-                continue
-            decoded = _decode(topics, message)
-            if decoded is None:
-                return
-            yield decoded
+            yield Message.read(ReadDataStream(BytesIO(body)), length)
         elif opcode == Opcode.CHUNK:
             try:
                 chunk = Chunk.read(ReadDataStream(BytesIO(body)))
                 records = breakup_chunk(chunk, validate_crc=True)
             except (McapError, ValueError, struct.error, RuntimeError, zstandard.ZstdError):
                 return  # a chunk that fails its CRC or decompression is torn, not data
-            for record in records:
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                    if record.message_encoding != "json":
-                        encoded.add(record.id)
-                elif isinstance(record, Message):
-                    if record.channel_id in encoded:
-                        continue
-                    decoded = _decode(topics, record)
-                    if decoded is None:
-                        return
-                    yield decoded
+            yield from (r for r in records if isinstance(r, Channel | Message))
 
 
 def _decode(topics: Mapping[int, str], message: Message) -> LogMessage | None:
