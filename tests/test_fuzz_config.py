@@ -14,7 +14,6 @@ import itertools
 import json
 import math
 import sys
-from collections.abc import Iterator, Sequence
 from typing import Any
 
 import pytest
@@ -27,6 +26,7 @@ from cinepilot.config.loader import load_config, parse_config
 from cinepilot.config.model import CinepilotConfig
 from cinepilot.config.shipped import SHIPPED_CONFIG_NAMES, shipped_config_path
 from cinepilot.shots.script import MAX_WEIGHT
+from tests.json_tree import get_at, json_paths
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -102,23 +102,6 @@ def test_writer_round_trips_every_shipped_config() -> None:
 # ------------------------------------------------------------------------- mutations
 
 
-def _paths(obj: Any, prefix: tuple[Any, ...] = ()) -> Iterator[tuple[Any, ...]]:
-    if prefix:
-        yield prefix
-    if isinstance(obj, dict):
-        for key, value in obj.items():
-            yield from _paths(value, (*prefix, key))
-    elif isinstance(obj, list):
-        for i, value in enumerate(obj):
-            yield from _paths(value, (*prefix, i))
-
-
-def _get(obj: Any, path: Sequence[Any]) -> Any:
-    for part in path:
-        obj = obj[part]
-    return obj
-
-
 toml_scalars = st.one_of(
     st.booleans(),
     st.integers(min_value=-(2**63), max_value=2**63 - 1),
@@ -170,32 +153,32 @@ def mutated_config(draw: st.DrawFn) -> tuple[dict[str, Any], str]:
     ]  # fmt: skip
     for _ in range(draw(st.integers(min_value=1, max_value=4))):
         op = draw(st.sampled_from(ops))
-        paths = list(_paths(data))
+        paths = list(json_paths(data))
         done.append(op)
         if not paths:
             break
         if op == "delete":
             path = draw(st.sampled_from(paths))
-            del _get(data, path[:-1])[path[-1]]
+            del get_at(data, path[:-1])[path[-1]]
         elif op == "retype":
             path = draw(st.sampled_from(paths))
-            _get(data, path[:-1])[path[-1]] = draw(toml_values)
+            get_at(data, path[:-1])[path[-1]] = draw(toml_values)
         elif op == "number":
-            numeric = [p for p in paths if type(_get(data, p)) in (int, float)]
+            numeric = [p for p in paths if type(get_at(data, p)) in (int, float)]
             if numeric:
                 path = draw(st.sampled_from(numeric))
-                _get(data, path[:-1])[path[-1]] = draw(hostile_numbers | st.floats(-1e3, 1e3))
+                get_at(data, path[:-1])[path[-1]] = draw(hostile_numbers | st.floats(-1e3, 1e3))
         elif op == "unknown_key":
-            tables = [()] + [p for p in paths if isinstance(_get(data, p), dict)]
-            table = _get(data, draw(st.sampled_from(tables)))
+            tables = [()] + [p for p in paths if isinstance(get_at(data, p), dict)]
+            table = get_at(data, draw(st.sampled_from(tables)))
             key = draw(st.text(min_size=1, max_size=10) | st.sampled_from(["Mode", "dt", "\u00e9"]))
             table[key] = draw(toml_values)
         elif op == "invert":
-            pairs = [p for p in paths if _is_pair(_get(data, p))]
+            pairs = [p for p in paths if _is_pair(get_at(data, p))]
             if pairs:
                 path = draw(st.sampled_from(pairs))
-                low, high = _get(data, path)
-                _get(data, path[:-1])[path[-1]] = [high, low]
+                low, high = get_at(data, path)
+                get_at(data, path[:-1])[path[-1]] = [high, low]
         elif op in ("overlap", "extra_sequence"):
             sequences = data.get("shots", {}).get("sequences")
             if isinstance(sequences, list) and sequences:
@@ -213,7 +196,7 @@ def mutated_config(draw: st.DrawFn) -> tuple[dict[str, Any], str]:
             refs += [p for p in paths if len(p) >= 2 and p[-2] == "targets" and p[0] == "shots"]
             if refs:
                 path = draw(st.sampled_from(refs))
-                parent = _get(data, path[:-1])
+                parent = get_at(data, path[:-1])
                 new_id = draw(unknown_ids)
                 if isinstance(parent, dict) and len(path) >= 2 and path[-2] == "targets":
                     parent[new_id] = parent.pop(path[-1])  # rename a shot's target key

@@ -21,7 +21,7 @@ import math
 import re
 import sys
 from collections import Counter, deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -60,6 +60,7 @@ from cinepilot.messages.targets import (
     parse_track,
 )
 from cinepilot.shots.script import MAX_WEIGHT
+from tests.json_tree import get_at, json_paths
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -240,22 +241,6 @@ hostile_numbers = st.sampled_from(
 )
 
 
-def _paths(obj: Any, prefix: tuple[Any, ...] = ()) -> Iterator[tuple[Any, ...]]:
-    yield prefix
-    if isinstance(obj, dict):
-        for key, value in obj.items():
-            yield from _paths(value, (*prefix, key))
-    elif isinstance(obj, list):
-        for i, value in enumerate(obj):
-            yield from _paths(value, (*prefix, i))
-
-
-def _get(obj: Any, path: Sequence[Any]) -> Any:
-    for part in path:
-        obj = obj[part]
-    return obj
-
-
 @st.composite
 def mutated(
     draw: st.DrawFn, bases: Sequence[dict[str, Any]], max_depth: int = 20_000
@@ -273,17 +258,17 @@ def mutated(
             obj["stamp_s"] = NOW_S + draw(stamp_offsets_s)
             continue
         # The root is one node among many here; "root" replaces it on purpose, rarely.
-        paths = [p for p in _paths(obj) if p] or [()]
+        paths = list(json_paths(obj)) or [()]
         path = draw(st.sampled_from(paths))
         if op in ("number", "hostile"):
-            numeric = [p for p in paths if type(_get(obj, p)) in (int, float)]
+            numeric = [p for p in paths if type(get_at(obj, p)) in (int, float)]
             values = plausible_numbers if op == "number" else hostile_numbers
             if numeric:
                 obj = _set(obj, draw(st.sampled_from(numeric)), draw(values))
             continue
-        node = _get(obj, path)
+        node = get_at(obj, path)
         if op == "drop" and path:
-            parent = _get(obj, path[:-1])
+            parent = get_at(obj, path[:-1])
             del parent[path[-1]]
         elif op == "add" and isinstance(node, dict):
             node[draw(odd_keys)] = draw(replacements(max_depth))
@@ -304,7 +289,7 @@ def mutated(
 def _set(obj: Any, path: Sequence[Any], value: Any) -> Any:
     if not path:
         return value
-    _get(obj, path[:-1])[path[-1]] = value
+    get_at(obj, path[:-1])[path[-1]] = value
     return obj
 
 

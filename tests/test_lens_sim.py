@@ -84,19 +84,17 @@ bad_numbers = st.one_of(
 )
 
 
-@given(st.sampled_from(STATE_FIELDS), bad_numbers)
-def test_state_rejects_bad_numbers(name: str, bad: tuple[Any, Reason]) -> None:
+@pytest.mark.parametrize("kind", ["state", "command"])
+@given(data=st.data(), bad=bad_numbers)
+def test_rejects_bad_numbers(kind: str, data: st.DataObject, bad: tuple[Any, Reason]) -> None:
+    names, message, parse = {
+        "state": (STATE_FIELDS, state_message, parse_lens_state),
+        "command": (COMMAND_FIELDS, command_message, parse_lens_command),
+    }[kind]
+    name = data.draw(st.sampled_from(names))
     value, reason = bad
     with pytest.raises(MessageError) as info:
-        parse_lens_state(state_message(**{name: value}))
-    assert info.value.reason is reason
-
-
-@given(st.sampled_from(COMMAND_FIELDS), bad_numbers)
-def test_command_rejects_bad_numbers(name: str, bad: tuple[Any, Reason]) -> None:
-    value, reason = bad
-    with pytest.raises(MessageError) as info:
-        parse_lens_command(command_message(**{name: value}))
+        parse(message(**{name: value}))
     assert info.value.reason is reason
 
 

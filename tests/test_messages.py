@@ -43,23 +43,16 @@ PARSERS: dict[str, tuple[Callable[[bytes], object], int]] = {
 }
 #: Payloads every schema rejects for the same reason (the strict decoder's and the
 #: envelope's), with the schema's size limit standing for ``LIMIT``.
-BAD_PAYLOADS = [
-    (b"\xff\xfe", Reason.MALFORMED),
-    (b"\xff\xfe{}", Reason.MALFORMED),
-    (b"{", Reason.MALFORMED),
-    (b"{not json", Reason.MALFORMED),
-    (b"", Reason.MALFORMED),
-    (b'{"schema": "a", "schema": "x"}', Reason.MALFORMED),
-    (b"[" * 1500 + b"]" * 1500, Reason.MALFORMED),
-    (b"[" * 100_000, Reason.MALFORMED),
-    ("LIMIT", Reason.MALFORMED),
-    (b'{"schema": "x", "stamp_s": NaN}', Reason.NON_FINITE),
-    (b'{"schema": "x", "stamp_s": Infinity}', Reason.NON_FINITE),
-    (b"[1, 2]", Reason.NOT_OBJECT),
-    (b"42", Reason.NOT_OBJECT),
-    (b'"text"', Reason.NOT_OBJECT),
-    (b'{"stamp_s": 1}', Reason.SCHEMA),
-]
+_BAD: dict[Reason, list[bytes | str]] = {
+    Reason.MALFORMED: [
+        b"\xff\xfe", b"\xff\xfe{}", b"{", b"{not json", b"", b'{"schema": "a", "schema": "x"}',
+        b"[" * 1500 + b"]" * 1500, b"[" * 100_000, "LIMIT",
+    ],
+    Reason.NON_FINITE: [b'{"schema": "x", "stamp_s": NaN}', b'{"stamp_s": Infinity}'],
+    Reason.NOT_OBJECT: [b"[1, 2]", b"42", b'"text"'],
+    Reason.SCHEMA: [b'{"stamp_s": 1}'],
+}  # fmt: skip
+BAD_PAYLOADS = [(payload, reason) for reason, payloads in _BAD.items() for payload in payloads]
 
 
 @pytest.mark.parametrize("schema", sorted(PARSERS))

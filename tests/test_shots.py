@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,6 +53,25 @@ DT = 0.3
 N = 5
 
 
+def _reference(
+    script: ShotScript,
+    times: Any,
+    predictions: list[TargetPrediction],
+    camera_at: Any = (0.0, 0.0, -2.0),
+    cameras: np.ndarray | None = None,
+) -> HorizonReference:
+    """The script's reference from time 0, the camera at ``camera_at`` (NED m) now."""
+    return horizon_reference(
+        script,
+        script_start_s=0.0,
+        step_times_s=times,
+        predictions=predictions,
+        camera_position_ned_m=camera_at,
+        camera=CAMERA,
+        predicted_camera_positions_ned_m=cameras,
+    )
+
+
 @pytest.fixture(scope="module")
 def paper() -> ShotScript:
     return load_config(REPO / "configs" / "paper.toml").shot_script()
@@ -92,15 +112,7 @@ def test_seq3_depth_of_field_reference(paper: ShotScript) -> None:
         prediction("man", times, man_path, heading_rad=0.3),
         prediction("woman", times, np.array([15.0, 6.0, 0.0])),
     ]
-    ref = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=preds,
-        camera_position_ned_m=cameras[0],
-        camera=CAMERA,
-        predicted_camera_positions_ned_m=cameras,
-    )
+    ref = _reference(paper, times, preds, camera_at=cameras[0], cameras=cameras)
     assert ref.shot_name == "seq3_depth_of_field"
     assert len(ref.steps) == N
     for k, step in enumerate(ref.steps):
@@ -112,14 +124,7 @@ def test_seq3_depth_of_field_reference(paper: ShotScript) -> None:
         assert man.rotation_weight == 5000.0
         assert [p.target_id for p in step.points] == ["man"]
     # Without predicted camera positions every step measures from the current one.
-    still = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=preds,
-        camera_position_ned_m=cameras[0],
-        camera=CAMERA,
-    )
+    still = _reference(paper, times, preds, camera_at=cameras[0])
     for k, step in enumerate(still.steps):
         d = float(np.linalg.norm(man_path[k] - cameras[0]))
         assert step.focus.near_m == pytest.approx(d - 2.5)
@@ -132,14 +137,7 @@ def test_seq5_cowboy_pixel_targets(paper: ShotScript) -> None:
         prediction("man", times, np.array([10.0, -2.0, 0.0]), heading_rad=math.pi),
         prediction("woman", times, np.array([10.0, 2.0, 0.0]), heading_rad=math.pi),
     ]
-    ref = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=preds,
-        camera_position_ned_m=[0.0, 0.0, -2.0],
-        camera=CAMERA,
-    )
+    ref = _reference(paper, times, preds)
     assert ref.shot_name == "seq5_cowboy"
     for step in ref.steps:
         got = {(p.target_id, p.point_name): p.desired_px for p in step.points}
@@ -162,14 +160,7 @@ def test_seq2_high_angle_rotation_and_zero_weights(paper: ShotScript) -> None:
         prediction("man", times, np.array([8.0, 1.0, 0.0]), heading_rad=heading),
         prediction("woman", times, np.array([9.0, 4.0, 0.0])),
     ]
-    ref = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=preds,
-        camera_position_ned_m=[0.0, 0.0, -3.0],
-        camera=CAMERA,
-    )
+    ref = _reference(paper, times, preds, camera_at=[0.0, 0.0, -3.0])
     for step in ref.steps:
         man, woman = step.targets
         assert man.target_id == "man" and woman.target_id == "woman"
@@ -195,14 +186,7 @@ def test_body_points_from_prediction_or_from_offsets(paper: ShotScript) -> None:
         # Facing east: the woman's nose (0.10 m forward, 1.52 m up) is east of her feet.
         prediction("woman", times, np.array([10.0, 3.0, 0.0]), heading_rad=math.pi / 2),
     ]
-    ref = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=preds,
-        camera_position_ned_m=[0.0, 0.0, -2.0],
-        camera=CAMERA,
-    )
+    ref = _reference(paper, times, preds)
     points = {(p.target_id, p.point_name): p.position_ned_m for p in ref.steps[0].points}
     np.testing.assert_allclose(points[("man", "nose")], [1.0, 2.0, -1.5])
     np.testing.assert_allclose(points[("woman", "nose")], [10.0, 3.1, -1.52], atol=1e-12)
@@ -211,14 +195,7 @@ def test_body_points_from_prediction_or_from_offsets(paper: ShotScript) -> None:
 
 def test_missing_prediction_drops_that_target(paper: ShotScript) -> None:
     times = steps_at(66.0)
-    ref = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=[prediction("man", times, np.array([10.0, 0.0, 0.0]))],
-        camera_position_ned_m=[0.0, 0.0, -2.0],
-        camera=CAMERA,
-    )
+    ref = _reference(paper, times, [prediction("man", times, np.array([10.0, 0.0, 0.0]))])
     step = ref.steps[0]
     assert [t.target_id for t in step.targets] == ["man"]
     assert {p.target_id for p in step.points} == {"man"}
@@ -229,34 +206,10 @@ def test_missing_prediction_drops_that_target(paper: ShotScript) -> None:
 
 def test_focus_on_a_missing_target_is_switched_off(paper: ShotScript) -> None:
     times = steps_at(38.0)
-    ref = horizon_reference(
-        paper,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=[prediction("woman", times, np.array([10.0, 0.0, 0.0]))],
-        camera_position_ned_m=[0.0, 0.0, -2.0],
-        camera=CAMERA,
-    )
+    ref = _reference(paper, times, [prediction("woman", times, np.array([10.0, 0.0, 0.0]))])
     for step in ref.steps:
         assert (step.focus.near_weight, step.focus.far_weight) == (0.0, 0.0)
         assert step.points == ()
-
-
-def _reference(
-    script: ShotScript,
-    times: np.ndarray,
-    predictions: list[TargetPrediction],
-    cameras: np.ndarray | None = None,
-) -> HorizonReference:
-    return horizon_reference(
-        script,
-        script_start_s=0.0,
-        step_times_s=times,
-        predictions=predictions,
-        camera_position_ned_m=[0.0, 0.0, -2.0],
-        camera=CAMERA,
-        predicted_camera_positions_ned_m=cameras,
-    )
 
 
 def test_prediction_checks(paper: ShotScript) -> None:
@@ -519,14 +472,7 @@ def test_yaw_blends_the_short_way_and_keeps_the_horizon_level() -> None:
     # Through pi, never through 0.
     assert min(abs(y) for y in yaws) > 3.0 - 1e-9
     preds = [prediction("a", np.array([11.0, 12.0]), SCENE_A, heading_rad=0.4)]
-    ref = horizon_reference(
-        script,
-        script_start_s=0.0,
-        step_times_s=[11.0, 12.0],
-        predictions=preds,
-        camera_position_ned_m=CAMERA_AT,
-        camera=CAMERA,
-    )
+    ref = _reference(script, [11.0, 12.0], preds, camera_at=CAMERA_AT)
     for step in ref.steps:
         assert abs(float(camera_roll_sine(step.targets[0].desired_camera_rotation))) < 1e-12
 
@@ -609,13 +555,11 @@ def test_dutch_angle_rotates_about_the_optical_axis() -> None:
         rotation_weight=1.0,
     )
     script = ShotScript((_seq("dutch", 0, 20, targets=(shot,)),), _geometry())
-    ref = horizon_reference(
+    ref = _reference(
         script,
-        script_start_s=0.0,
-        step_times_s=[1.0],
-        predictions=[prediction("a", np.array([1.0]), SCENE_A, heading_rad=0.4)],
-        camera_position_ned_m=CAMERA_AT,
-        camera=CAMERA,
+        [1.0],
+        [prediction("a", np.array([1.0]), SCENE_A, heading_rad=0.4)],
+        camera_at=CAMERA_AT,
     )
     r = ref.steps[0].targets[0].desired_camera_rotation
     np.testing.assert_allclose(r, camera_rotation(0.2, 0.1, 0.4 + math.pi), atol=1e-12)
