@@ -642,3 +642,29 @@ def test_invalid_config_is_rejected_by_check(
 
 def test_enough_distinct_invalid_configs() -> None:
     assert len({b.path for b in BAD}) >= 15
+
+
+def test_build_copies_same_named_fields_then_overrides() -> None:
+    from cinepilot.config.control import SafetyConfig
+    from cinepilot.config.types import Section, build
+
+    @dataclass(frozen=True)
+    class Target:
+        a: float
+        b: float = 2.0
+        only_here: str = "default"
+
+    class Table(Section):
+        a: float = 1.0
+        b: float = 5.0
+        only_in_the_file: int = 7
+
+    assert build(Target, Table()) == Target(a=1.0, b=5.0)
+    assert build(Target, Table(), b=9.0, only_here="x") == Target(1.0, 9.0, "x")
+    # The file's names are the code's: a setting the table has is never left at default.
+    safety = SafetyConfig(max_speed_m_s=3.0, max_climb_rate_m_s=1.5)
+    limits = safety.safety_limits()
+    assert (limits.max_speed_m_s, limits.max_climb_rate_m_s) == (3.0, 1.5)
+    assert limits.gimbal_pitch_rad == Bounds(
+        safety.gimbal_pitch_min_rad, safety.gimbal_pitch_max_rad
+    )
