@@ -10,12 +10,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 from pydantic import AfterValidator, ConfigDict, Field, ValidationInfo
 from pydantic import BaseModel as _PydanticBaseModel
 
 from cinepilot.shots.script import MAX_WEIGHT
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 
 class Section(_PydanticBaseModel):
@@ -61,7 +64,7 @@ def resolve_file(value: Path | None, info: ValidationInfo, what: str) -> Path | 
     return path
 
 
-_Built = TypeVar("_Built")
+_Built = TypeVar("_Built", bound="DataclassInstance")
 
 
 def build(target: type[_Built], section: Section, **overrides: Any) -> _Built:
@@ -70,6 +73,6 @@ def build(target: type[_Built], section: Section, **overrides: Any) -> _Built:
     A table names a setting as the code does, so a setting is copied by name once here
     rather than listed by hand in every builder, where one could be forgotten.
     """
-    names = {f.name for f in dataclasses.fields(target)}  # type: ignore[arg-type]
+    names = {f.name for f in dataclasses.fields(target)}
     values = {name: getattr(section, name) for name in type(section).model_fields if name in names}
     return target(**(values | overrides))
