@@ -391,7 +391,8 @@ class Daemon:
                 config = self.config.replace_shots(dict(shots))
             except (MessageError, ConfigError) as exc:
                 self._reject("shot:invalid")
-                self.event("shot", f"rejected: {str(exc)[:300]}")
+                why = exc.detail if isinstance(exc, MessageError) else str(exc)
+                self.event("shot", f"rejected: {why[:300]}")
                 issues = (
                     [(i.path, i.value, i.message) for i in exc.issues]
                     if isinstance(exc, ConfigError)
