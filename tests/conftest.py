@@ -62,7 +62,7 @@ _LAYER_MODULES = {
     "unit": """
     test_autopilot_profile test_commands_safety test_config test_console_view test_costs
     test_estimation test_fuzz_config test_fuzz_inputs test_geodesy test_geometry
-    test_gimbal_frames test_lens_sim test_mavlink_records test_motion test_optics
+    test_gimbal_frames test_lens_sim test_mavlink_records test_messages test_motion test_optics
     test_presets test_renderer test_scene test_shots test_sitl_pacing test_sitl_profiles
     test_tracks
     """,

@@ -21,7 +21,7 @@ import math
 import re
 import sys
 from collections import Counter, deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -31,7 +31,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from cinepilot.adapters.zenoh_bus import SHOT_SCHEMA, BusError, ZenohBus, parse_shot_message
+from cinepilot.adapters.zenoh_bus import ZenohBus
 from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.loader import load_config
@@ -41,27 +41,26 @@ from cinepilot.core.geodesy import GeodeticPosition
 from cinepilot.daemon.service import Daemon, DaemonOptions
 from cinepilot.estimation.settings import TrackerSettings
 from cinepilot.estimation.tracker import Outcome, TargetTracker
-from cinepilot.estimation.tracks import (
-    MAX_TRACK_BODY_POINTS,
-    MIN_QUATERNION_NORM,
-    SCHEMA_ID,
-    PositionNed,
-    RejectReason,
-    TargetTrack,
-    TrackError,
-    parse_track,
-)
+from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.lens import (
     LENS_COMMAND_SCHEMA,
     LENS_STATE_SCHEMA,
     LensCommand,
     LensState,
-    MessageError,
-    MessageReason,
     parse_lens_command,
     parse_lens_state,
 )
+from cinepilot.messages.shots import SHOT_SCHEMA, parse_shot_message
+from cinepilot.messages.targets import (
+    MAX_TRACK_BODY_POINTS,
+    MIN_QUATERNION_NORM,
+    SCHEMA_ID,
+    PositionNed,
+    TargetTrack,
+    parse_track,
+)
 from cinepilot.shots.script import MAX_WEIGHT
+from tests.json_tree import get_at, json_paths
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -242,22 +241,6 @@ hostile_numbers = st.sampled_from(
 )
 
 
-def _paths(obj: Any, prefix: tuple[Any, ...] = ()) -> Iterator[tuple[Any, ...]]:
-    yield prefix
-    if isinstance(obj, dict):
-        for key, value in obj.items():
-            yield from _paths(value, (*prefix, key))
-    elif isinstance(obj, list):
-        for i, value in enumerate(obj):
-            yield from _paths(value, (*prefix, i))
-
-
-def _get(obj: Any, path: Sequence[Any]) -> Any:
-    for part in path:
-        obj = obj[part]
-    return obj
-
-
 @st.composite
 def mutated(
     draw: st.DrawFn, bases: Sequence[dict[str, Any]], max_depth: int = 20_000
@@ -275,17 +258,17 @@ def mutated(
             obj["stamp_s"] = NOW_S + draw(stamp_offsets_s)
             continue
         # The root is one node among many here; "root" replaces it on purpose, rarely.
-        paths = [p for p in _paths(obj) if p] or [()]
+        paths = list(json_paths(obj)) or [()]
         path = draw(st.sampled_from(paths))
         if op in ("number", "hostile"):
-            numeric = [p for p in paths if type(_get(obj, p)) in (int, float)]
+            numeric = [p for p in paths if type(get_at(obj, p)) in (int, float)]
             values = plausible_numbers if op == "number" else hostile_numbers
             if numeric:
                 obj = _set(obj, draw(st.sampled_from(numeric)), draw(values))
             continue
-        node = _get(obj, path)
+        node = get_at(obj, path)
         if op == "drop" and path:
-            parent = _get(obj, path[:-1])
+            parent = get_at(obj, path[:-1])
             del parent[path[-1]]
         elif op == "add" and isinstance(node, dict):
             node[draw(odd_keys)] = draw(replacements(max_depth))
@@ -306,7 +289,7 @@ def mutated(
 def _set(obj: Any, path: Sequence[Any], value: Any) -> Any:
     if not path:
         return value
-    _get(obj, path[:-1])[path[-1]] = value
+    get_at(obj, path[:-1])[path[-1]] = value
     return obj
 
 
@@ -438,8 +421,8 @@ def must_reject(obj: Any, null_ok: bool = False) -> bool:
 def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
     try:
         track = parse_track(payload, expected_id=expected_id)
-    except TrackError as exc:
-        assert isinstance(exc.reason, RejectReason)
+    except MessageError as exc:
+        assert isinstance(exc.reason, Reason)
         event(f"track rejected: {exc.reason.value}")
         return False
     event("track accepted")
@@ -453,7 +436,7 @@ def parse_lens_checked(payload: Any, command: bool = False) -> bool:
     try:
         message = parse_lens_command(payload) if command else parse_lens_state(payload)
     except MessageError as exc:
-        assert isinstance(exc.reason, MessageReason)
+        assert isinstance(exc.reason, Reason)
         event(f"lens rejected: {exc.reason.value}")
         return False
     event("lens accepted")
@@ -464,7 +447,7 @@ def parse_lens_checked(payload: Any, command: bool = False) -> bool:
 def parse_shot_checked(payload: bytes) -> bool:
     try:
         shots = parse_shot_message(payload)
-    except BusError:
+    except MessageError:
         event("shot rejected: bus")
         return False
     assert isinstance(shots, Mapping)
@@ -524,13 +507,13 @@ def test_track_mutations_as_mapping(obj: Any) -> None:
 def test_track_deep_nesting_and_literals_are_track_errors() -> None:
     # The fuzzers above draw these; pinned here so a regression names itself.
     for raw, reason in (
-        (b"[" * 30_000 + b"]" * 30_000, RejectReason.MALFORMED),
-        (encode({**track_message(), "stamp_s": "@@NAN@@"}), RejectReason.NON_FINITE),
-        (encode({**track_message(), "stamp_s": "@@HUGE@@"}), RejectReason.NON_FINITE),
-        (encode({**track_message(), "stamp_s": 10**400}), RejectReason.NON_FINITE),
-        (encode({**track_message(), "stamp_s": True}), RejectReason.TYPE),
+        (b"[" * 30_000 + b"]" * 30_000, Reason.MALFORMED),
+        (encode({**track_message(), "stamp_s": "@@NAN@@"}), Reason.NON_FINITE),
+        (encode({**track_message(), "stamp_s": "@@HUGE@@"}), Reason.NON_FINITE),
+        (encode({**track_message(), "stamp_s": 10**400}), Reason.NON_FINITE),
+        (encode({**track_message(), "stamp_s": True}), Reason.TYPE),
     ):
-        with pytest.raises(TrackError) as info:
+        with pytest.raises(MessageError) as info:
             parse_track(raw)
         assert info.value.reason is reason, raw[:80]
 
@@ -616,7 +599,7 @@ def test_valid_shot_message_is_accepted() -> None:
 
 
 def test_shot_deep_nesting_is_a_bus_error() -> None:
-    with pytest.raises(BusError):
+    with pytest.raises(MessageError):
         parse_shot_message(b"[" * 100_000 + b"]" * 100_000)
 
 
@@ -665,7 +648,7 @@ class TrackerMachine(RuleBasedStateMachine):
         result = self.tracker.update_payload(payload, self.now_s, expected_id=key_id)
         try:
             parse_track(payload, expected_id=key_id)
-        except TrackError as exc:
+        except MessageError as exc:
             # What the parser refuses, the tracker refuses for the same reason.
             assert result.outcome is Outcome.REJECTED
             assert result.reason is exc.reason

@@ -13,13 +13,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cinepilot.control.settings import Bounds, LensLimits
+from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.lens import (
     LENS_COMMAND_SCHEMA,
     LENS_STATE_SCHEMA,
     LensCommand,
     LensState,
-    MessageError,
-    MessageReason,
     encode,
     parse_lens_command,
     parse_lens_state,
@@ -76,28 +75,26 @@ def test_integers_are_numbers() -> None:
 STATE_FIELDS = ("stamp_s", "focal_length_mm", "focus_distance_m", "f_number")
 COMMAND_FIELDS = (*STATE_FIELDS, "focal_rate_mm_s", "focus_rate_m_s", "f_number_rate_1_s")
 bad_numbers = st.one_of(
-    st.booleans().map(lambda b: (b, MessageReason.TYPE)),
-    st.text(max_size=5).map(lambda s: (s, MessageReason.TYPE)),
-    st.none().map(lambda n: (n, MessageReason.TYPE)),
-    st.lists(st.floats(allow_nan=False), max_size=3).map(lambda v: (v, MessageReason.TYPE)),
-    st.sampled_from([math.nan, math.inf, -math.inf]).map(lambda v: (v, MessageReason.NON_FINITE)),
-    st.just((10**400, MessageReason.NON_FINITE)),
+    st.booleans().map(lambda b: (b, Reason.TYPE)),
+    st.text(max_size=5).map(lambda s: (s, Reason.TYPE)),
+    st.none().map(lambda n: (n, Reason.TYPE)),
+    st.lists(st.floats(allow_nan=False), max_size=3).map(lambda v: (v, Reason.TYPE)),
+    st.sampled_from([math.nan, math.inf, -math.inf]).map(lambda v: (v, Reason.NON_FINITE)),
+    st.just((10**400, Reason.NON_FINITE)),
 )
 
 
-@given(st.sampled_from(STATE_FIELDS), bad_numbers)
-def test_state_rejects_bad_numbers(name: str, bad: tuple[Any, MessageReason]) -> None:
+@pytest.mark.parametrize("kind", ["state", "command"])
+@given(data=st.data(), bad=bad_numbers)
+def test_rejects_bad_numbers(kind: str, data: st.DataObject, bad: tuple[Any, Reason]) -> None:
+    names, message, parse = {
+        "state": (STATE_FIELDS, state_message, parse_lens_state),
+        "command": (COMMAND_FIELDS, command_message, parse_lens_command),
+    }[kind]
+    name = data.draw(st.sampled_from(names))
     value, reason = bad
     with pytest.raises(MessageError) as info:
-        parse_lens_state(state_message(**{name: value}))
-    assert info.value.reason is reason
-
-
-@given(st.sampled_from(COMMAND_FIELDS), bad_numbers)
-def test_command_rejects_bad_numbers(name: str, bad: tuple[Any, MessageReason]) -> None:
-    value, reason = bad
-    with pytest.raises(MessageError) as info:
-        parse_lens_command(command_message(**{name: value}))
+        parse(message(**{name: value}))
     assert info.value.reason is reason
 
 
@@ -109,7 +106,7 @@ def test_non_positive_lens_values_rejected(name: str, value: float) -> None:
     for parse, msg in ((parse_lens_state, state_message), (parse_lens_command, command_message)):
         with pytest.raises(MessageError) as info:
             parse(msg(**{name: value}))
-        assert info.value.reason is MessageReason.OUT_OF_RANGE
+        assert info.value.reason is Reason.OUT_OF_RANGE
 
 
 def test_negative_stamp_rejected_zero_allowed() -> None:
@@ -122,27 +119,7 @@ def test_negative_stamp_rejected_zero_allowed() -> None:
 def test_unknown_fields_rejected(key: str) -> None:
     with pytest.raises(MessageError) as info:
         parse_lens_command(command_message(**{key: 1.0}))
-    assert info.value.reason is MessageReason.UNKNOWN_FIELD
-
-
-@pytest.mark.parametrize(
-    ("payload", "reason"),
-    [
-        (b"\xff\xfe", MessageReason.MALFORMED),
-        (b"{", MessageReason.MALFORMED),
-        (b"", MessageReason.MALFORMED),
-        (b"[1, 2]", MessageReason.NOT_OBJECT),
-        (b"3", MessageReason.NOT_OBJECT),
-        (b'{"schema": "cinepilot/lens_state/1", "schema": "x"}', MessageReason.MALFORMED),
-        (b'{"stamp_s": 1}', MessageReason.SCHEMA),
-        (b" " * 5000, MessageReason.MALFORMED),
-        (b"[" * 1500 + b"]" * 1500, MessageReason.MALFORMED),
-    ],
-)
-def test_bad_payloads_rejected(payload: bytes, reason: MessageReason) -> None:
-    with pytest.raises(MessageError) as info:
-        parse_lens_state(payload)
-    assert info.value.reason is reason
+    assert info.value.reason is Reason.UNKNOWN_FIELD
 
 
 def test_nan_literal_and_schema_mix_ups_rejected() -> None:
@@ -150,16 +127,16 @@ def test_nan_literal_and_schema_mix_ups_rejected() -> None:
     assert "NaN" in text
     with pytest.raises(MessageError) as info:
         parse_lens_state(text)
-    assert info.value.reason is MessageReason.NON_FINITE
+    assert info.value.reason is Reason.NON_FINITE
     with pytest.raises(MessageError) as info:
         parse_lens_state(command_message())  # a command is not a state
-    assert info.value.reason in (MessageReason.UNKNOWN_FIELD, MessageReason.SCHEMA)
+    assert info.value.reason in (Reason.UNKNOWN_FIELD, Reason.SCHEMA)
     with pytest.raises(MessageError) as info:
         parse_lens_command(state_message(schema=LENS_COMMAND_SCHEMA))
-    assert info.value.reason is MessageReason.MISSING_FIELD
+    assert info.value.reason is Reason.MISSING_FIELD
     with pytest.raises(MessageError) as info:
         parse_lens_state(state_message(schema="cinepilot/lens_state/2"))
-    assert info.value.reason is MessageReason.SCHEMA
+    assert info.value.reason is Reason.SCHEMA
 
 
 @settings(max_examples=200)

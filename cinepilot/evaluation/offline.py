@@ -131,9 +131,9 @@ def link_gimbal_targets(
     Both flavours' links send angle targets with an earth-frame yaw and the rates unset
     (NaN) in GIMBAL_MANAGER_SET_ATTITUDE
     (:meth:`cinepilot.adapters.mavlink_link.MavlinkLink.set_gimbal`). The mock's ArduPilot
-    takes the angles (angles win over rates), its PX4 each axis's angle with no rate
-    (each firmware profile's ``gimbal_demand`` in ``sitl.vehicle.profiles``); the yaw is turned into the body frame at
-    every physics step (:func:`gimbal_body_targets`).
+    takes the angles (angles win over rates), its PX4 each axis's angle with no rate (each
+    firmware profile's ``gimbal_demand`` in ``sitl.vehicle.profiles``); the yaw is turned
+    into the body frame at every physics step (:func:`gimbal_body_targets`).
     """
     if flavour not in ("ardupilot", "px4"):
         raise ValueError(f"no gimbal law for the autopilot {flavour!r}")

@@ -21,7 +21,7 @@ from types import MappingProxyType
 import numpy as np
 
 from cinepilot.core.geometry import FloatArray, wrap_angle
-from cinepilot.estimation.tracks import PositionNed, TargetTrack
+from cinepilot.messages.targets import PositionNed, TargetTrack
 from sitl.scene.paths import PersonPath, SceneError, Vec3
 from sitl.scene.scenery import SceneObject, park_objects
 from sitl.scene.scripts import scenario_scripts
