@@ -24,25 +24,15 @@ from cinepilot.adapters.vehicle import (
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 from sitl import Flavour, MockVehicle, MonotonicClock, VehicleConfig
 from sitl.vehicle import INSTANT_READINESS as INSTANT
-from tests.test_vehicle_link import steering
+from tests.test_vehicle_link import run as run_within
+from tests.test_vehicle_link import steering, until
 
 OWN = (1, 191)
 
 
 def run(body: Callable[[], Awaitable[None]], timeout_s: float = 35.0) -> None:
-    async def main() -> None:
-        await asyncio.wait_for(body(), timeout_s)
-
-    asyncio.run(main())
-
-
-async def until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-    loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout_s
-    while not cond():
-        if loop.time() > deadline:
-            raise AssertionError(f"{what} not reached within {timeout_s} s")
-        await asyncio.sleep(0.02)
+    """The pymavlink tests' runner, with the time mavsdk_server takes to start."""
+    run_within(body, timeout_s)
 
 
 @asynccontextmanager
