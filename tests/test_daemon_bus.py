@@ -15,6 +15,8 @@ else:  # pragma: no cover - Python 3.10
 
 from cinepilot.adapters.zenoh_bus import SHOT_SCHEMA, STATUS_SCHEMA
 from cinepilot.config.shipped import shipped_config_path
+from cinepilot.messages.plan import PLAN_SCHEMA, parse_plan
+from cinepilot.messages.status import parse_status
 from sitl.system import flying_system
 
 pytestmark = pytest.mark.timeout(120)
@@ -39,16 +41,20 @@ def test_status_and_plan_are_published_and_a_new_shot_is_taken(tmp_path):
                 return cb
 
             subs = [s.session.declare_subscriber(f"{prefix}/{n}", catch(n)) for n in got]  # type: ignore[attr-defined]
-            status = json.loads(await asyncio.wait_for(got["status"], 5.0))
-            plan = json.loads(await asyncio.wait_for(got["plan"], 5.0))
+            status_raw = json.loads(await asyncio.wait_for(got["status"], 5.0))
+            plan_raw = json.loads(await asyncio.wait_for(got["plan"], 5.0))
             for sub in subs:
                 sub.undeclare()
-            assert status["schema"] == STATUS_SCHEMA
-            assert status["state"] == "engaged" and status["engaged"] is True
-            assert status["link"]["alive"] is True
-            assert set(status["inputs"]["targets"]) == {"man", "woman"}
-            assert plan["schema"] == "cinepilot/plan/1"
-            assert len(plan["position_ned_m"]) == s.daemon.settings.horizon + 1
+            # The field names the console and `cinepilot status` read.
+            assert status_raw["schema"] == STATUS_SCHEMA
+            assert status_raw["inputs"]["targets"] and status_raw["link"]["alive"] is True
+            assert plan_raw["schema"] == PLAN_SCHEMA and plan_raw["position_ned_m"]
+            status, plan = parse_status(status_raw), parse_plan(plan_raw)
+            assert status.state == "engaged" and status.engaged is True
+            assert status.link.alive is True
+            assert set(status.inputs.targets) == {"man", "woman"}
+            assert status.solve.last_ms is not None and status.solve.failures == 0
+            assert plan.steps == s.daemon.settings.horizon + 1 and plan.success
 
             # A new shot script at run time: the paper's seq. 3 alone, renamed.
             shots = tomllib.loads(shipped_config_path("paper").read_text())["shots"]

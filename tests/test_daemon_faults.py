@@ -141,13 +141,13 @@ def test_lens_telemetry_lost_keeps_commanding_and_flags_it(tmp_path):
     async def body() -> None:
         async with flying_system(tmp_path) as s:
             s.lens.set_silent(True)
-            await s.wait(lambda: s.daemon.lens_lost, 5.0, "lens flagged lost")
+            await s.wait(lambda: s.daemon.state.lens_lost, 5.0, "lens flagged lost")
             before = s.lens_node.commands_accepted
             await asyncio.sleep(1.0)
             assert s.lens_node.commands_accepted - before > 10
-            assert s.daemon.status()["inputs"]["lens_lost"] is True
+            assert s.daemon.status().inputs.lens_lost is True
             s.lens.set_silent(False)
-            await s.wait(lambda: not s.daemon.lens_lost, 5.0, "lens back")
+            await s.wait(lambda: not s.daemon.state.lens_lost, 5.0, "lens back")
 
     run(body())
 
@@ -158,7 +158,7 @@ def test_solver_out_of_time_flies_fallbacks_then_holds(tmp_path):
             # Starve the solver: every solve now has no time left.
             s.daemon.mpc.settings = replace(s.daemon.mpc.settings, time_budget_s=0.0)
             await s.wait(lambda: s.state() is Engagement.HOLDING, 5.0, "holding on fallbacks")
-            assert s.daemon.solve_failures > 0
+            assert s.daemon.planner.solve_failures > 0
             assert await s.setpoints_over(1.0) > 10
             assert finite_commands(s.vehicle)
 

@@ -846,7 +846,7 @@ samples = st.one_of(
 
 def _check_daemon_state(daemon: ClockedDaemon) -> None:
     now = daemon.now()
-    lens = daemon.lens_state
+    lens = daemon.state.lens_state
     if lens is not None:
         check_lens(lens)
         assert lens.stamp_s <= now + 0.2
@@ -897,7 +897,7 @@ def test_daemon_input_loop_survives_and_counts(log_dir: Path, batch: list[Receiv
             ],
         )
         assert daemon.counters["tracks_accepted"] == accepted_before + 1
-        assert daemon.lens_state == parse_lens_state(encode(good_lens))
+        assert daemon.state.lens_state == parse_lens_state(encode(good_lens))
         assert daemon.events[-1][0] == "shot" and "new" in daemon.events[-1][1]
         _check_daemon_state(daemon)
     finally:
@@ -932,7 +932,7 @@ def test_daemon_input_loop_counts_each_kind(tmp_path: Path) -> None:
         assert daemon.rejects["lens:non_finite"] == 1
         assert daemon.rejects["shot:invalid"] == 1
         assert daemon.rejects["unknown_key"] == 2
-        assert daemon.lens_state == parse_lens_state(encode(lens_state_message()))
+        assert daemon.state.lens_state == parse_lens_state(encode(lens_state_message()))
         assert "man" in daemon.tracker.target_ids
     finally:
         daemon._executor.shutdown(wait=False)
@@ -962,7 +962,7 @@ def test_daemon_drops_stale_lens_state(tmp_path: Path) -> None:
                 ReceivedSample(f"{PREFIX}/lens/state", encode(stale)),
             ],
         )
-        assert daemon.lens_state == parse_lens_state(encode(fresh))
+        assert daemon.state.lens_state == parse_lens_state(encode(fresh))
         assert sum(daemon.rejects.values()) == 1
     finally:
         daemon._executor.shutdown(wait=False)
@@ -979,7 +979,7 @@ def test_daemon_drops_out_of_range_lens_state(tmp_path: Path, field: str, v: flo
             daemon,
             [ReceivedSample(f"{PREFIX}/lens/state", encode({**lens_state_message(), field: v}))],
         )
-        assert daemon.lens_state is None
+        assert daemon.state.lens_state is None
         assert sum(daemon.rejects.values()) == 1
     finally:
         daemon._executor.shutdown(wait=False)

@@ -165,20 +165,15 @@ class FoxgloveOutput:
         if channel is None:
             return
         st = self.daemon.status()
-        body = {
-            "stamp_s": st["stamp_s"],
-            "engaged": st["engaged"],
-            "reason": st["reason"],
-            "state": st["state"],
-        }
-        channel.log(json.dumps(body).encode(), log_time=int(max(st["stamp_s"], 0.0) * 1e9))
+        body = {"stamp_s": st.stamp_s, "engaged": st.engaged, "reason": st.reason,
+                "state": st.state}  # fmt: skip
+        channel.log(json.dumps(body).encode(), log_time=int(max(st.stamp_s, 0.0) * 1e9))
         self.published[ch.STATUS] += 1
 
     # ------------------------------------------------------------------------ state
     def _script_time(self) -> tuple[Any, float | None]:
         d = self.daemon
-        start = d.script_start_s
-        return d.script, None if start is None else d.now() - start
+        return d.script, d.run_script.time_s(d.now())
 
     def inputs(self) -> fx.SceneInputs:
         """The scene now, from the daemon's telemetry, plan and tracker."""
@@ -212,7 +207,7 @@ class FoxgloveOutput:
         elif vehicle is not None and tel is not None and tel.gimbal is not None:
             g = tel.gimbal
             yaw = g.yaw_earth_rad if g.yaw_earth_rad is not None else (rpy[2] if rpy else 0.0)
-            focal, focus, f_number = d._lens_now()
+            focal, focus, f_number = d.state.lens_now()
             camera = CameraPose(vehicle, g.roll_rad, g.pitch_rad, yaw, focal, focus, f_number)
         targets = []
         geometries = {g.target_id: g for g in d.script.targets}

@@ -6,6 +6,9 @@ import argparse
 import asyncio
 from pathlib import Path
 
+#: The flags of ``cinepilot run`` passed to the service as they are.
+RUN_OPTIONS = ("epoch_s", "duration_s", "autostart", "land_at_end", "baseline")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-c", "--config", type=Path, required=True, help="config file (TOML)")
@@ -38,14 +41,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"cinepilot run: {args.config}: invalid config\n{exc}")
         return 2
     log_dir = args.log_dir or Path(os.environ.get("LOGS_DIRECTORY", "cinepilot-logs"))
-    options = DaemonOptions(
-        log_dir=log_dir,
-        epoch_s=args.epoch_s,
-        duration_s=args.duration_s,
-        autostart=args.autostart,
-        land_at_end=args.land_at_end,
-        baseline=args.baseline,
-    )
+    # The command line's options are DaemonOptions' fields of the same names.
+    given = {name: getattr(args, name) for name in RUN_OPTIONS}
+    options = DaemonOptions(log_dir=log_dir, **given)
     try:
         return asyncio.run(Daemon(config, options).run())
     except DaemonError as exc:

@@ -1,0 +1,225 @@
+"""The daemon's parts alone, on a hand-set clock: inputs, vehicle state, quirks, messages."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+
+from cinepilot.adapters.vehicle import (
+    AttitudeEuler,
+    GimbalAttitude,
+    LocalPositionNed,
+    VehicleTelemetry,
+)
+from cinepilot.core.geometry import camera_rotation, rotation_to_rpy
+from cinepilot.daemon.autopilot import AutopilotQuirks
+from cinepilot.daemon.host import DaemonOptions
+from cinepilot.daemon.inputs import InputRegistry, Rejected, Route
+from cinepilot.daemon.vehicle_state import VehicleState
+from cinepilot.messages.lens import LensState, MessageError
+from cinepilot.messages.plan import PLAN_SCHEMA, PlanMessage, parse_plan
+from cinepilot.messages.status import (
+    STATUS_SCHEMA,
+    CostTerms,
+    InputsHealth,
+    LinkHealth,
+    SolveHealth,
+    Status,
+    TargetHealth,
+    parse_status,
+)
+
+
+@dataclass
+class FakeLink:
+    telemetry: VehicleTelemetry
+    link_alive: bool = True
+
+
+@dataclass
+class FakeHost:
+    clock_s: float = 100.0
+    link: Any = None
+    bus: Any = None
+    events: list[tuple[str, str]] = field(default_factory=list)
+    logged: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
+
+    def now(self) -> float:
+        return self.clock_s
+
+    def event(self, kind: str, text: str) -> None:
+        self.events.append((kind, text))
+
+    def log(self, channel: str, payload: dict[str, Any]) -> None:
+        self.logged.append((channel, payload))
+
+
+# ------------------------------------------------------------------------------- inputs
+def test_registry_routes_counts_and_logs_rejects_at_powers_of_two() -> None:
+    host = FakeHost()
+    registry = InputRegistry(host)
+    kept: list[float] = []
+    told: list[str] = []
+
+    def parse(payload: bytes, _key_id: str | None, _now_s: float) -> float:
+        value = float(payload)
+        if value < 0.0:
+            raise Rejected("negative")
+        return value
+
+    registry.register("number", Route("number", parse, lambda v, _t: kept.append(v),
+                                      lambda _p, _k, _t, exc: told.append(exc.reason)))  # fmt: skip
+    with pytest.raises(ValueError):
+        registry.register("number", Route("number", parse, lambda v, _t: None))
+    registry.handle("number", None, b"2.5", 1.0)
+    for _ in range(5):
+        registry.handle("number", None, b"-1", 1.0)
+    registry.handle("colour", None, b"red", 1.0)
+    assert kept == [2.5] and told == ["negative"] * 5
+    assert registry.rejects == {"number:negative": 5, "unknown_key": 1}
+    # Logged at the 1st, 2nd and 4th of a reason: rate-limited.
+    assert [t for k, t in host.events if k == "reject"] == [
+        "number:negative (x1)", "number:negative (x2)", "number:negative (x4)",
+        "unknown_key (x1)",
+    ]  # fmt: skip
+
+
+# ------------------------------------------------------------------------ vehicle state
+def telemetry(now_s: float, received_s: float) -> VehicleTelemetry:
+    return VehicleTelemetry(
+        now_s=now_s,
+        local_position=LocalPositionNed(received_s, (1.0, 2.0, -5.0), (0.5, 0.0, 0.0)),
+        attitude=AttitudeEuler(received_s, 0.0, 0.0, 0.3, 0.0),
+        gimbal=GimbalAttitude(received_s, 0, 0.0, -0.4, 0.3, 0.0, True, 0),
+    )
+
+
+def test_snapshot_and_measured_position_only_while_fresh() -> None:
+    host = FakeHost()
+    state = VehicleState(host, DaemonOptions(state_max_age_s=0.5))
+    assert state.snapshot() is None and state.measured_position() is None
+    host.link = FakeLink(telemetry(now_s=50.0, received_s=49.8))
+    snap = state.snapshot()
+    assert snap is not None and snap[1] == host.clock_s
+    # Carried forward by its velocity over its age (0.2 s at 0.5 m/s north).
+    np.testing.assert_allclose(state.measured_position(), [1.1, 2.0, -5.0], atol=1e-12)
+    host.link = FakeLink(telemetry(now_s=50.0, received_s=49.4))
+    assert state.snapshot() is None and state.measured_position() is None
+
+
+def test_lens_falls_back_to_the_last_command_when_lost() -> None:
+    host = FakeHost()
+    state = VehicleState(host, DaemonOptions(lens_max_age_s=1.0))
+    assert state.lens_lost
+    state.set_lens(LensState(99.5, 50.0, 8.0, 2.8), host.clock_s)
+    assert not state.lens_lost and state.lens_now() == (50.0, 8.0, 2.8)
+    host.clock_s = 101.0
+    assert state.lens_lost and state.lens_now() == (35.0, 5.0, 4.0)  # the pinned lens
+
+
+def test_history_is_stamped_on_the_daemon_clock_and_asked_for_the_past() -> None:
+    host = FakeHost(clock_s=100.0)
+    state = VehicleState(host, DaemonOptions())
+    for k in range(6):
+        # The link's clock runs 40 s behind the daemon's; each sample is 20 ms old.
+        host.clock_s = 100.0 + 0.05 * k
+        tel = telemetry(now_s=60.0 + 0.05 * k, received_s=60.0 + 0.05 * k - 0.02)
+        tel = VehicleTelemetry(
+            now_s=tel.now_s,
+            local_position=LocalPositionNed(tel.now_s - 0.02, (float(k), 0.0, -5.0),
+                                            (1.0, 0.0, 0.0)),
+            attitude=tel.attitude,
+            gimbal=GimbalAttitude(tel.now_s - 0.02, 0, 0.0, -0.1 * k, 0.0, 0.0, True, 0),
+        )  # fmt: skip
+        host.link = FakeLink(tel)
+        state.record(host.clock_s)
+        state.record(host.clock_s)  # sampled twice between updates: kept once
+    state.set_lens(LensState(99.9, 35.0, 5.0, 4.0), host.clock_s)
+    state.set_lens(LensState(100.3, 45.0, 5.0, 4.0), host.clock_s)
+    assert len(state.history.poses) == 6
+    cam = state.camera_at(100.055)  # between the samples stamped 100.03 and 100.08
+    assert cam.pose.position_ned_m[0] == pytest.approx(1.5)
+    expected = camera_rotation(0.0, -0.15, 0.0)
+    np.testing.assert_allclose(cam.gimbal.rotation_ned_optical, expected, atol=1e-9)
+    assert rotation_to_rpy(cam.pose.rotation_ned_frd)[2] == pytest.approx(0.3)
+    assert cam.lens.focal_length_mm == pytest.approx(35.0 + 10.0 * (0.155 / 0.4))
+
+
+# ------------------------------------------------------------------------------- quirks
+def test_px4_prestreams_except_during_the_takeover_lockout() -> None:
+    px4 = AutopilotQuirks.for_autopilot("px4", takeover_lockout_s=5.0)
+    ardupilot = AutopilotQuirks.for_autopilot("ardupilot", takeover_lockout_s=5.0)
+    assert px4.prestream(10.0, -math.inf) and not ardupilot.prestream(10.0, -math.inf)
+    assert not px4.prestream(10.0, left_guided_s=6.0) and px4.prestream(11.1, 6.0)
+    assert ardupilot.guided_before_arming and not px4.guided_before_arming
+
+
+# ----------------------------------------------------------------------------- messages
+def status() -> Status:
+    return Status(
+        stamp_s=12.5, engaged=True, state="engaged", reason="flying the shot", shot="demo",
+        script_time_s=3.0, position_ned_m=[1.0, 2.0, -5.0],
+        link=LinkHealth(True, 0.4, "GUIDED", True, True, True, None, None, "earth"),
+        inputs=InputsHealth({"man": TargetHealth(0.1, False), "old": TargetHealth(None, True)},
+                            lens_lost=False, bus_dropped=2),
+        rejects={"lens:stale": 3}, clamps={"geofence": 1},
+        solve=SolveHealth(4.0, 9.5, 0), costs=CostTerms(1.0, 2.0, 3.0, 6.0),
+        counters={"setpoints_sent": 40},
+    )  # fmt: skip
+
+
+def test_status_round_trips_and_keeps_the_readers_field_names() -> None:
+    st = status()
+    raw = json.loads(st.encode())
+    assert raw["schema"] == STATUS_SCHEMA
+    assert list(raw)[1:] == ["stamp_s", "engaged", "state", "reason", "shot", "script_time_s",
+                             "position_ned_m", "link", "inputs", "rejects", "clamps", "solve",
+                             "costs", "counters"]  # fmt: skip
+    assert raw["inputs"]["targets"]["man"] == {"age_s": 0.1, "stale": False}
+    assert raw["link"]["waiting_for"] is None and raw["solve"]["p99_ms"] == 9.5
+    assert parse_status(st.encode()) == st
+    assert parse_status(raw) == st
+    no_costs = dict(raw, costs=None)
+    assert parse_status(no_costs).costs is None
+    with pytest.raises(MessageError):
+        parse_status(dict(raw, schema="cinepilot/status/2"))
+    with pytest.raises(MessageError):
+        parse_status({k: v for k, v in raw.items() if k != "link"})
+    with pytest.raises(MessageError):
+        parse_status(b"[1, 2]")
+
+
+def test_plan_round_trips_and_checks_its_rows() -> None:
+    rows = [[0.0, 0.0, -5.0], [0.1, 0.0, -5.0]]
+    plan = PlanMessage(10.0, 0.1, "mpc", rows, rows, rows, [35.0, 36.0], [5.0, 5.0],
+                       [4.0, 4.0], 0.003, 0.002, 0.004, True)  # fmt: skip
+    raw = json.loads(plan.encode())
+    assert raw["schema"] == PLAN_SCHEMA and plan.steps == 2
+    assert parse_plan(raw) == plan and parse_plan(plan.encode()) == plan
+    assert parse_plan(dict(raw, solve_time_s=None)).solve_time_s is None
+    with pytest.raises(MessageError):
+        parse_plan(dict(raw, f_number=[4.0]))
+    with pytest.raises(MessageError):
+        parse_plan(dict(raw, camera_rpy_rad=[[0.0, 0.0], [0.0, 0.0]]))
+    with pytest.raises(MessageError):
+        parse_plan({k: v for k, v in raw.items() if k != "kind"})
+
+
+def test_run_passes_its_flags_as_the_options_of_the_same_names() -> None:
+    import argparse
+    from dataclasses import fields
+
+    from cinepilot.tools.run import RUN_OPTIONS, add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["-c", "x.toml", "--duration-s", "40", "--autostart"])
+    assert set(RUN_OPTIONS) <= {f.name for f in fields(DaemonOptions)}
+    assert set(RUN_OPTIONS) | {"config", "log_dir"} == set(vars(args))
+    given = DaemonOptions(**{name: getattr(args, name) for name in RUN_OPTIONS})
+    assert given.duration_s == 40.0 and given.autostart and not given.land_at_end
