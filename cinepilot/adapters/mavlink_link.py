@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import functools
 import math
-import struct
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
@@ -23,48 +22,27 @@ from typing import Any, ClassVar
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from cinepilot.adapters.vehicle import (
-    ARDUPILOT_GUIDED_MODE,
-    ARDUPILOT_LAND_MODE,
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_IN_PROGRESS,
-    PX4_MAIN_AUTO,
-    PX4_MAIN_OFFBOARD,
-    PX4_SUB_AUTO_LAND,
-    AttitudeEuler,
-    AutopilotFlavour,
-    CameraInformation,
-    CameraResult,
-    CameraSettings,
-    Clock,
-    CommandParamsError,
-    CommandResult,
-    CommandTimeoutError,
-    EkfStatus,
-    GeoPoint,
-    GimbalManagerInformation,
-    GimbalManagerStatus,
-    GimbalReportFrame,
-    GlobalPosition,
-    HeardComponent,
-    LandedState,
-    LinkClosedError,
-    LinkSettings,
-    LocalPositionNed,
-    MissingTelemetryError,
-    SysStatus,
-    VehicleLink,
+from cinepilot.adapters.autopilot.profile import REPORT_FRAME_SETTINGS
+from cinepilot.adapters.backend import LinkBackend
+from cinepilot.adapters.checks import (
     check_gimbal_command,
     check_lens,
     check_setpoint,
-    decode_flight_mode,
-    euler_from_quaternion,
-    gimbal_angle_target,
-    gimbal_attitude_from_status,
-    is_prearm_text,
-    load_signing_key,
-    quaternion_from_euler,
     require_finite,
+)
+from cinepilot.adapters.errors import CommandTimeoutError, LinkClosedError
+from cinepilot.adapters.gimbal_frames import (
+    GimbalReportFrame,
+    gimbal_angle_target,
+    quaternion_from_euler,
+)
+from cinepilot.adapters.link import Clock
+from cinepilot.adapters.mavlink_records import text
+from cinepilot.adapters.settings import LinkSettings, load_signing_key
+from cinepilot.adapters.telemetry import (
+    MAV_RESULT_IN_PROGRESS,
+    CameraResult,
+    CommandResult,
 )
 from cinepilot.control.commands import GimbalCommand, VehicleSetpoint
 
@@ -77,23 +55,15 @@ _GIMBAL_EARTH_YAW = mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK | mav.GIMBAL_MANAGER_FLAGS
 _UNSIGNED_ALWAYS_OK = frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS})
 
 
-_FIXED_FRAMES = {"protocol": GimbalReportFrame.PROTOCOL, "body": GimbalReportFrame.BODY}
-# Integer MAV_PARAM_TYPEs (PX4 sends their bytes in the float field).
-_INT_PARAM_TYPES = frozenset({1, 2, 3, 4, 5, 6})
-
-
 def command_name(command_id: int) -> str:
     entry = mav.enums["MAV_CMD"].get(command_id)
     return entry.name if entry is not None else f"MAV_CMD_{command_id}"
 
 
-def _text(value: Any) -> str:
-    raw = value if isinstance(value, (bytes, bytearray)) else bytes(int(v) for v in value)
-    return bytes(raw).split(b"\0", 1)[0].decode("utf-8", errors="replace")
-
-
-class MavlinkLink(VehicleLink):
+class MavlinkLink(LinkBackend):
     """:class:`VehicleLink` over pymavlink (serial, UDP or TCP connection strings)."""
+
+    task_prefix = "mavlink-link"
 
     def __init__(self, settings: LinkSettings, clock: Clock = time.monotonic) -> None:
         super().__init__(settings, clock)
@@ -104,22 +74,16 @@ class MavlinkLink(VehicleLink):
             else None
         )
         self._conn: Any = None
-        self._loop: asyncio.AbstractEventLoop | None = None
         self._fd: int | None = None
-        self._closed = False
-        self._tasks: set[asyncio.Task[None]] = set()
         self._stream_task: asyncio.Task[None] | None = None
-        self._watchdog: asyncio.TimerHandle | None = None
-        self._alive = False
         self._pending: dict[tuple[int, int], asyncio.Future[Any]] = {}
         self._in_progress: set[tuple[int, int]] = set()
         self._locks: dict[tuple[int, int], asyncio.Lock] = {}
         self._start_s = clock()
         self._stream_results: dict[tuple[int, int], CommandResult | None] = {}
-        self._heard: dict[tuple[int, int], HeardComponent] = {}
         self._param_waiters: dict[str, asyncio.Future[float]] = {}
         # How the gimbal's attitude reports are to be read; None until resolved.
-        self._gimbal_frame: GimbalReportFrame | None = _FIXED_FRAMES.get(
+        self._gimbal_frame: GimbalReportFrame | None = REPORT_FRAME_SETTINGS.get(
             settings.gimbal_report_frame
         )
         self._gimbal_frame_task: asyncio.Task[None] | None = None
@@ -170,28 +134,15 @@ class MavlinkLink(VehicleLink):
     async def close(self) -> None:
         if self._closed:
             return
-        self._closed = True
-        if self._watchdog is not None:
-            self._watchdog.cancel()
         if self._loop is not None and self._fd is not None:
             self._loop.remove_reader(self._fd)
-        tasks = list(self._tasks)
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        await self._stop_tasks()
         for future in self._pending.values():
             if not future.done():
                 future.set_exception(LinkClosedError("link closed while waiting for an ack"))
         if self._conn is not None:
             self._conn.close()
         self._notify()
-
-    def _spawn(self, coro: Any, name: str) -> asyncio.Task[None]:
-        assert self._loop is not None
-        task: asyncio.Task[None] = self._loop.create_task(coro, name=f"mavlink-link-{name}")
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
-        return task
 
     def _require_conn(self) -> Any:
         if self._conn is None or self._closed:
@@ -229,131 +180,28 @@ class MavlinkLink(VehicleLink):
 
     def _handle(self, msg: Any) -> bool:
         kind = msg.get_type()
-        noted = kind == "HEARTBEAT" and self._note_heard(msg)
-        if kind == "BAD_DATA" or msg.get_srcSystem() != self.settings.target_system:
+        if kind == "BAD_DATA":
+            return False
+        system, component, now = msg.get_srcSystem(), msg.get_srcComponent(), self._clock()
+        noted = kind == "HEARTBEAT" and self._note_heard(
+            system, component, int(msg.type), int(msg.autopilot), now
+        )
+        if system != self.settings.target_system:
             return noted  # another vehicle: only what was heard of it changed
         self._bump("messages_received")
         handler = self._handlers.get(kind)
         if handler is None:
-            return False
-        now = self._clock()
+            return self._apply_record(kind, msg.to_dict(), now, component)
         handler(self, msg, now)
         return True
 
-    def _note_heard(self, msg: Any) -> bool:
-        """Remember every sender of HEARTBEATs: it names a misconfigured vehicle."""
-        key = (msg.get_srcSystem(), msg.get_srcComponent())
-        now = self._clock()
-        known = self._heard.get(key)
-        self._heard[key] = HeardComponent(key[0], key[1], int(msg.type), int(msg.autopilot), now)
-        # The snapshot is refreshed at most once a second per sender: it is for diagnosis.
-        if known is None or now - known.last_s >= 1.0:
-            self._set(heard=tuple(self._heard.values()))
-            return True
-        return False
-
     def _on_heartbeat(self, msg: Any, now: float) -> None:
-        comp = msg.get_srcComponent()
-        if comp not in self._t.components:
-            self._set(components=self._t.components | {comp})
-        if comp != self.settings.target_component or msg.type == mav.MAV_TYPE_GCS:
-            return
-        autopilot = {
-            mav.MAV_AUTOPILOT_ARDUPILOTMEGA: AutopilotFlavour.ARDUPILOT,
-            mav.MAV_AUTOPILOT_PX4: AutopilotFlavour.PX4,
-        }.get(msg.autopilot, self.settings.autopilot)
-        custom = int(msg.custom_mode)
-        self._set(
-            heartbeat_s=now,
-            autopilot=autopilot,
-            custom_mode=custom,
-            flight_mode=decode_flight_mode(autopilot, custom),
-            armed=bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED),
-        )
-        assert self._loop is not None
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-        self._watchdog = self._loop.call_later(
-            self.settings.heartbeat_timeout_s, self._on_heartbeat_timeout
-        )
-        if not self._alive:
+        if self._heartbeat_from(msg.get_srcComponent(), msg.to_dict(), now):
             # First contact or the link is back: the autopilot may have rebooted and
             # forgotten our stream rates, so ask again.
-            self._alive = True
             if self._stream_task is not None:
                 self._stream_task.cancel()
             self._stream_task = self._spawn(self._request_streams(), "streams")
-
-    def _on_heartbeat_timeout(self) -> None:
-        self._watchdog = None
-        if self._alive:
-            self._alive = False
-            self._bump("link_losses")
-            self._notify()  # waiters see link_alive turn false without polling
-
-    def _on_local_position(self, msg: Any, now: float) -> None:
-        self._set(
-            local_position=LocalPositionNed(
-                received_s=now,
-                position_ned_m=(float(msg.x), float(msg.y), float(msg.z)),
-                velocity_ned_m_s=(float(msg.vx), float(msg.vy), float(msg.vz)),
-            )
-        )
-
-    def _on_attitude(self, msg: Any, now: float) -> None:
-        self._set(
-            attitude=AttitudeEuler(
-                received_s=now,
-                roll_rad=float(msg.roll),
-                pitch_rad=float(msg.pitch),
-                yaw_rad=float(msg.yaw),
-                yaw_rate_rad_s=float(msg.yawspeed),
-            )
-        )
-
-    def _on_attitude_quaternion(self, msg: Any, now: float) -> None:
-        q = (msg.q1, msg.q2, msg.q3, msg.q4)
-        if not all(math.isfinite(v) for v in q):
-            return
-        roll, pitch, yaw = euler_from_quaternion(q)
-        self._set(
-            attitude=AttitudeEuler(
-                received_s=now,
-                roll_rad=roll,
-                pitch_rad=pitch,
-                yaw_rad=yaw,
-                yaw_rate_rad_s=float(msg.yawspeed),
-            )
-        )
-
-    def _on_global_position(self, msg: Any, now: float) -> None:
-        self._set(
-            global_position=GlobalPosition(
-                received_s=now,
-                latitude_deg=msg.lat * 1e-7,
-                longitude_deg=msg.lon * 1e-7,
-                altitude_amsl_m=msg.alt * 1e-3,
-                relative_altitude_m=msg.relative_alt * 1e-3,
-                heading_rad=None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0),
-            )
-        )
-
-    def _on_home(self, msg: Any, now: float) -> None:
-        self._set(
-            home=GeoPoint(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
-        )
-
-    def _on_origin(self, msg: Any, now: float) -> None:
-        self._set(
-            origin=GeoPoint(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
-        )
-
-    def _on_ext_state(self, msg: Any, now: float) -> None:
-        try:
-            landed = LandedState(int(msg.landed_state))
-        except ValueError:
-            landed = LandedState.UNDEFINED
-        self._set(landed_state=landed)
 
     def _on_gimbal_device(self, msg: Any, now: float) -> None:
         comp = msg.get_srcComponent()
@@ -363,55 +211,31 @@ class MavlinkLink(VehicleLink):
             return  # another gimbal than the one the manager reports
         frame = self._gimbal_frame
         if frame is None:
-            # The autopilot drives this mount itself: its parameters say how it reports.
             if comp != self.settings.target_component:
-                frame = self._gimbal_frame = GimbalReportFrame.PROTOCOL
+                frame = self.profile.gimbal_report_frame("auto", from_autopilot=False).frame
+                self._gimbal_frame = frame
             else:
+                # The autopilot drives this mount itself: its parameters say how it reports.
                 if self._gimbal_frame_task is None:
                     self._gimbal_frame_task = self._spawn(
                         self._resolve_gimbal_frame(device), "gimbal-frame"
                     )
                 return
-        att = self._t.attitude
-        attitude = gimbal_attitude_from_status(
-            now,
-            device,
-            msg.q,
-            int(msg.flags),
-            att.yaw_rad if att is not None else None,
-            frame,
-            (att.roll_rad, att.pitch_rad, att.yaw_rad) if att is not None else None,
-        )
-        if attitude is not None:
-            self._set(gimbal=attitude)
+        self._gimbal_status(now, device, msg.q, int(msg.flags), frame)
 
     async def _resolve_gimbal_frame(self, device: int) -> None:
         """Read the mount's parameters to learn whether it reports body-frame angles."""
-        frame = GimbalReportFrame.PROTOCOL
-        how = "gimbal protocol v2 frames"
+        profile = self.profile
+        mount: dict[str, float] | None
         try:
-            if self._flavour is AutopilotFlavour.ARDUPILOT:
-                index = device if device in (1, 2) else 1
-                mount_type = await self.read_parameter(f"MNT{index}_TYPE")
-                if int(mount_type) == 1:  # Servo: the servo angles, lean subtracted
-                    frame, how = GimbalReportFrame.BODY, f"MNT{index}_TYPE 1 (servo): body frame"
-                else:
-                    how = f"MNT{index}_TYPE {int(mount_type)}: gimbal protocol v2 frames"
-            else:
-                out = await self.read_parameter("MNT_MODE_OUT")
-                stab = await self.read_parameter("MNT_DO_STAB")
-                if int(out) == 0 and int(stab) != 0:  # AUX output, stabilised by PX4
-                    frame, how = GimbalReportFrame.BODY, f"MNT_DO_STAB {int(stab)}: body frame"
-                else:
-                    how = f"MNT_MODE_OUT {int(out)}, MNT_DO_STAB {int(stab)}: protocol frames"
+            mount = {
+                name: await self.read_parameter(name) for name in profile.mount_parameters(device)
+            }
         except (CommandTimeoutError, LinkClosedError):
-            # ArduPilot's own mounts that report from the autopilot are servo mounts far
-            # more often than not; PX4's manager reports the commanded earth attitude.
-            if self._flavour is AutopilotFlavour.ARDUPILOT:
-                frame = GimbalReportFrame.BODY
-            how = f"mount parameters unreadable: assuming {frame.value} frame"
-        self._gimbal_frame = frame
-        self._set(gimbal_frame_note=how)
+            mount = None
+        decided = profile.gimbal_report_frame("auto", from_autopilot=True, mount=mount)
+        self._gimbal_frame = decided.frame
+        self._set(gimbal_frame_note=decided.note)
         self._notify()
 
     async def read_parameter(self, name: str, timeout_s: float | None = None) -> float:
@@ -438,85 +262,16 @@ class MavlinkLink(VehicleLink):
         raise CommandTimeoutError(f"parameter {name}: no PARAM_VALUE after retries")
 
     def _on_param_value(self, msg: Any, now: float) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else _text(msg.param_id)
+        name = text(msg.param_id)
         future = self._param_waiters.pop(name, None)
         if future is None or future.done():
             return
-        value = float(msg.param_value)
-        if self._flavour is AutopilotFlavour.PX4 and int(msg.param_type) in _INT_PARAM_TYPES:
-            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
-        future.set_result(value)
-
-    def _on_sys_status(self, msg: Any, now: float) -> None:
-        self._set(
-            sys_status=SysStatus(
-                received_s=now,
-                present=int(msg.onboard_control_sensors_present),
-                enabled=int(msg.onboard_control_sensors_enabled),
-                health=int(msg.onboard_control_sensors_health),
-            )
-        )
-
-    def _on_ekf_status(self, msg: Any, now: float) -> None:
-        self._set(ekf=EkfStatus(received_s=now, flags=int(msg.flags)))
-
-    def _on_gimbal_manager_info(self, msg: Any, now: float) -> None:
-        self._set(
-            gimbal_manager=GimbalManagerInformation(
-                received_s=now,
-                gimbal_device_id=int(msg.gimbal_device_id),
-                cap_flags=int(msg.cap_flags),
-                pitch_min_rad=float(msg.pitch_min),
-                pitch_max_rad=float(msg.pitch_max),
-                yaw_min_rad=float(msg.yaw_min),
-                yaw_max_rad=float(msg.yaw_max),
-            )
-        )
-
-    def _on_gimbal_manager_status(self, msg: Any, now: float) -> None:
-        self._set(
-            gimbal_status=GimbalManagerStatus(
-                received_s=now,
-                gimbal_device_id=int(msg.gimbal_device_id),
-                primary_control=(int(msg.primary_control_sysid), int(msg.primary_control_compid)),
-                secondary_control=(
-                    int(msg.secondary_control_sysid),
-                    int(msg.secondary_control_compid),
-                ),
-                flags=int(msg.flags),
-            )
-        )
-
-    def _on_camera_info(self, msg: Any, now: float) -> None:
-        self._set(
-            camera=CameraInformation(
-                received_s=now,
-                component_id=msg.get_srcComponent(),
-                vendor_name=_text(msg.vendor_name),
-                model_name=_text(msg.model_name),
-                focal_length_mm=float(msg.focal_length),
-                sensor_width_mm=float(msg.sensor_size_h),
-                sensor_height_mm=float(msg.sensor_size_v),
-                resolution_px=(int(msg.resolution_h), int(msg.resolution_v)),
-                flags=int(msg.flags),
-            )
-        )
-
-    def _on_camera_settings(self, msg: Any, now: float) -> None:
-        self._set(
-            camera_settings=CameraSettings(
-                received_s=now,
-                component_id=msg.get_srcComponent(),
-                zoom_level_percent=float(msg.zoomLevel),
-                focus_level_percent=float(msg.focusLevel),
-            )
+        future.set_result(
+            self.profile.decode_parameter(float(msg.param_value), int(msg.param_type))
         )
 
     def _on_status_text(self, msg: Any, now: float) -> None:
-        text = msg.text if isinstance(msg.text, str) else _text(msg.text)
-        self._set(last_status_text=text)
-        if is_prearm_text(text):
-            self._set(prearm_text=text)
+        self._status_text(text(msg.text))
 
     def _on_ack(self, msg: Any, now: float) -> None:
         s = self.settings
@@ -537,24 +292,12 @@ class MavlinkLink(VehicleLink):
 
     _handlers: ClassVar[dict[str, Callable[[MavlinkLink, Any, float], None]]] = {
         "HEARTBEAT": _on_heartbeat,
-        "LOCAL_POSITION_NED": _on_local_position,
-        "ATTITUDE": _on_attitude,
-        "ATTITUDE_QUATERNION": _on_attitude_quaternion,
-        "GLOBAL_POSITION_INT": _on_global_position,
-        "HOME_POSITION": _on_home,
-        "GPS_GLOBAL_ORIGIN": _on_origin,
-        "EXTENDED_SYS_STATE": _on_ext_state,
         "GIMBAL_DEVICE_ATTITUDE_STATUS": _on_gimbal_device,
-        "GIMBAL_MANAGER_INFORMATION": _on_gimbal_manager_info,
-        "GIMBAL_MANAGER_STATUS": _on_gimbal_manager_status,
-        "CAMERA_INFORMATION": _on_camera_info,
-        "CAMERA_SETTINGS": _on_camera_settings,
         "STATUSTEXT": _on_status_text,
         "COMMAND_ACK": _on_ack,
-        "SYS_STATUS": _on_sys_status,
-        "EKF_STATUS_REPORT": _on_ekf_status,
         "PARAM_VALUE": _on_param_value,
     }
+    """Messages with more to do than a record (:data:`mavlink_records.RECORDS` has those)."""
 
     # ----------------------------------------------------------------- streams
     async def _request_streams(self) -> None:
@@ -599,14 +342,10 @@ class MavlinkLink(VehicleLink):
         await asyncio.gather(*(one(*r) for r in requests))
 
     # ---------------------------------------------------------------- commands
-    async def command(
-        self,
-        command_id: int,
-        params: Sequence[float] = (),
-        target_component: int | None = None,
+    async def _command_to(
+        self, command_id: int, params: Sequence[float], component: int
     ) -> CommandResult:
-        comp = self.settings.target_component if target_component is None else target_component
-        return await self._command(command_id, params, comp, self.settings.command_retries)
+        return await self._command(command_id, params, component, self.settings.command_retries)
 
     async def _command(
         self,
@@ -622,11 +361,7 @@ class MavlinkLink(VehicleLink):
         conn = self._require_conn()
         assert self._loop is not None
         name = command_name(command_id)
-        p = [float(v) for v in params]
-        if len(p) > 7:
-            raise CommandParamsError(f"{name}: {len(p)} params given, COMMAND_LONG carries 7")
-        p += [0.0] * (7 - len(p))
-        self._checked(lambda: require_finite(name, params=p))
+        p = self._command_params(name, params)
         key = (command_id, component)
         lock = self._locks.setdefault(key, asyncio.Lock())
         timeout_s = self.settings.command_timeout_s
@@ -646,17 +381,9 @@ class MavlinkLink(VehicleLink):
                         ack = await asyncio.wait_for(asyncio.shield(future), timeout_s)
                     except asyncio.TimeoutError:
                         continue
-                    result = CommandResult(
-                        command=command_id,
-                        command_name=name,
-                        result_code=int(ack.result),
-                        accepted=int(ack.result) == MAV_RESULT_ACCEPTED,
-                        target_component=component,
-                        params=tuple(p),
-                        progress=int(ack.progress),
+                    return self._result(
+                        command_id, name, int(ack.result), component, p, int(ack.progress)
                     )
-                    self._set(last_ack=result)
-                    return result
             finally:
                 self._pending.pop(key, None)
                 self._in_progress.discard(key)
@@ -753,10 +480,8 @@ class MavlinkLink(VehicleLink):
         # directly (a servo mount at once), so the reported attitude follows the plan with
         # no loop closed here; ArduPilot ignores angles sent with rates, a rate-only target
         # drifts, and PX4 1.16 ignores the GIMBAL_MANAGER_SET_PITCHYAW message.
-        servo_mount = (
-            self._flavour is AutopilotFlavour.ARDUPILOT
-            and self._gimbal_frame is GimbalReportFrame.BODY
-        )
+        frame = self._gimbal_frame
+        servo_mount = frame is not None and self.profile.precompensates_servo_mount(frame)
         roll, pitch, yaw = gimbal_angle_target(
             command, servo_mount, self._t.attitude, self._clock()
         )
@@ -797,49 +522,26 @@ class MavlinkLink(VehicleLink):
         self._require_flight_commands("disarm")
         return await self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
 
-    async def _set_mode(self, verb: str, ardupilot: int, px4: tuple[int, int]) -> CommandResult:
+    async def _set_mode(self, verb: str, params: tuple[int, ...]) -> CommandResult:
         self._require_flight_commands(verb)
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            return await self.command(mav.MAV_CMD_DO_SET_MODE, (base, ardupilot))
-        return await self.command(mav.MAV_CMD_DO_SET_MODE, (base, *px4))
+        return await self.command(mav.MAV_CMD_DO_SET_MODE, params)
 
     async def set_guided_mode(self) -> CommandResult:
-        return await self._set_mode(
-            "set_guided_mode", ARDUPILOT_GUIDED_MODE, (PX4_MAIN_OFFBOARD, 0)
-        )
+        return await self._set_mode("set_guided_mode", self.profile.guided_mode_params)
 
     async def land(self) -> CommandResult:
         # A mode change rather than NAV_LAND: it lands where the vehicle is, with no
         # latitude/longitude parameters that would need NaN ("here") to mean that.
-        return await self._set_mode("land", ARDUPILOT_LAND_MODE, (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND))
+        return await self._set_mode("land", self.profile.land_mode_params)
 
     async def takeoff(self, altitude_m: float) -> CommandResult:
         self._require_flight_commands("takeoff")
         require_finite("takeoff", altitude_m=altitude_m)
-        if self._flavour is AutopilotFlavour.ARDUPILOT:
-            # ArduPilot: param7 in metres above home; lat/lon/yaw ignored by copter.
-            return await self.command(mav.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m))
-        # PX4: param7 is AMSL, and lat/lon/yaw are used when finite, so give them the
-        # vehicle's own (NaN, PX4's "here", is never sent).
-        t = self._t
-        if t.home is None or t.global_position is None or t.attitude is None:
-            raise MissingTelemetryError(
-                f"takeoff({altitude_m}): PX4 needs home, global position and attitude first"
-            )
-        params = (
-            0.0,
-            0.0,
-            0.0,
-            math.degrees(t.attitude.yaw_rad),
-            t.global_position.latitude_deg,
-            t.global_position.longitude_deg,
-            t.home.altitude_amsl_m + altitude_m,
-        )
+        takeoff = self.profile.takeoff_command(altitude_m, self._t)
         return await self._command(
             mav.MAV_CMD_NAV_TAKEOFF,
-            params,
+            takeoff.params,
             self.settings.target_component,
             self.settings.command_retries,
-            global_frame=mav.MAV_FRAME_GLOBAL,
+            global_frame=mav.MAV_FRAME_GLOBAL if takeoff.global_frame else None,
         )
