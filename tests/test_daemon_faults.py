@@ -87,6 +87,21 @@ def test_pilot_takeover_stops_setpoints(tmp_path):
     run(body())
 
 
+def test_px4_enters_offboard_on_its_stream_and_stops_within_the_lockout(tmp_path):
+    # The autopilot profile's rules: PX4 arms and takes off, then streams the hold setpoint
+    # (READY) so that OFFBOARD is accepted; once the pilot leaves OFFBOARD, nothing streams
+    # for the takeover lockout, so the stream cannot pull the vehicle back.
+    async def body() -> None:
+        async with flying_system(tmp_path, autopilot="px4") as s:
+            assert await s.setpoints_over(1.0) > 10
+            s.vehicle.pilot_set_mode("POSCTL")
+            await s.wait(lambda: s.state() is Engagement.READY, 3.0, "ready after takeover")
+            await asyncio.sleep(0.1)
+            assert await s.setpoints_over(1.5) == 0
+
+    run(body())
+
+
 def test_disarm_stops_setpoints(tmp_path):
     async def body() -> None:
         async with flying_system(tmp_path) as s:

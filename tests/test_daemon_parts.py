@@ -1,26 +1,34 @@
-"""The daemon's parts alone, on a hand-set clock: inputs, vehicle state, quirks, messages."""
+"""The daemon's parts alone, on a hand-set clock: inputs, vehicle state, autostart, messages."""
 
 from __future__ import annotations
 
+import asyncio
 import json
-import math
-from dataclasses import dataclass, field
-from typing import Any
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from typing import Any, cast
 
 import numpy as np
 import pytest
 
+from cinepilot.adapters.autopilot import ARDUPILOT, PX4, AutopilotProfile, AutostartStep
 from cinepilot.adapters.vehicle import (
     AttitudeEuler,
     GimbalAttitude,
     LocalPositionNed,
     VehicleTelemetry,
 )
+from cinepilot.config.loader import load_config
+from cinepilot.config.shipped import shipped_config_path
 from cinepilot.core.geometry import camera_rotation, rotation_to_rpy
-from cinepilot.daemon.autopilot import AutopilotQuirks
+from cinepilot.daemon.autopilot import Autopilot
+from cinepilot.daemon.controller import TickController
 from cinepilot.daemon.host import DaemonOptions
 from cinepilot.daemon.inputs import InputRegistry, Rejected, Route
+from cinepilot.daemon.script_run import ScriptRun
+from cinepilot.daemon.shared import Shared
 from cinepilot.daemon.vehicle_state import VehicleState
+from cinepilot.estimation.tracker import TargetTracker
 from cinepilot.messages.lens import LensState, MessageError
 from cinepilot.messages.plan import PLAN_SCHEMA, PlanMessage, parse_plan
 from cinepilot.messages.status import (
@@ -33,6 +41,9 @@ from cinepilot.messages.status import (
     TargetHealth,
     parse_status,
 )
+
+SIM_CONFIG = load_config(shipped_config_path("sim"))
+SIM_VEHICLE = SIM_CONFIG.vehicle
 
 
 @dataclass
@@ -57,6 +68,15 @@ class FakeHost:
 
     def log(self, channel: str, payload: dict[str, Any]) -> None:
         self.logged.append((channel, payload))
+
+
+def shared(host: FakeHost) -> Shared:
+    settings = SIM_CONFIG.mpc_settings()
+    tracker = TargetTracker(SIM_CONFIG.to_tracker_settings())
+    controller = TickController(settings, SIM_CONFIG.camera_model(), SIM_CONFIG.shot_script(),
+                                tracker)  # fmt: skip
+    state = VehicleState(host, DaemonOptions())
+    return Shared(host, controller, state, ScriptRun(controller), Counter())
 
 
 # ------------------------------------------------------------------------------- inputs
@@ -150,13 +170,53 @@ def test_history_is_stamped_on_the_daemon_clock_and_asked_for_the_past() -> None
     assert cam.lens.focal_length_mm == pytest.approx(35.0 + 10.0 * (0.155 / 0.4))
 
 
-# ------------------------------------------------------------------------------- quirks
-def test_px4_prestreams_except_during_the_takeover_lockout() -> None:
-    px4 = AutopilotQuirks.for_autopilot("px4", takeover_lockout_s=5.0)
-    ardupilot = AutopilotQuirks.for_autopilot("ardupilot", takeover_lockout_s=5.0)
-    assert px4.prestream(10.0, -math.inf) and not ardupilot.prestream(10.0, -math.inf)
-    assert not px4.prestream(10.0, left_guided_s=6.0) and px4.prestream(11.1, 6.0)
-    assert ardupilot.guided_before_arming and not px4.guided_before_arming
+# ---------------------------------------------------------------------------- autostart
+class StepLink:
+    """Accepts every flight command and records its order."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+        self.telemetry = VehicleTelemetry(now_s=0.0)
+
+    async def _ok(self, name: str) -> Any:
+        self.calls.append(name)
+        return type("Accepted", (), {"accepted": True})()
+
+    def set_guided_mode(self) -> Any:
+        return self._ok("guided")
+
+    def arm(self) -> Any:
+        return self._ok("arm")
+
+    def takeoff(self, altitude_m: float) -> Any:
+        return self._ok(f"takeoff {altitude_m:g}")
+
+
+@pytest.mark.parametrize(
+    ("profile", "before", "after"),
+    [(ARDUPILOT, ["guided", "arm", "takeoff 5"], []), (PX4, ["arm", "takeoff 5"], ["guided"])],
+)
+def test_autostart_steps_come_in_the_profiles_order(
+    profile: AutopilotProfile, before: list[str], after: list[str]
+) -> None:
+    host = FakeHost()
+    link = StepLink()
+    host.link = link
+    vehicle = SIM_VEHICLE.model_copy(update={"takeoff_altitude_m": 5.0})
+    autopilot = Autopilot(shared(host), vehicle, replace(profile, guided_settle_s=0.0))
+
+    async def body() -> None:
+        assert await autopilot._steps(cast(Any, link), profile.autostart_before_climb, 1)
+        assert link.calls == before
+        assert await autopilot._steps(cast(Any, link), profile.autostart_after_climb, 1)
+
+    asyncio.run(body())
+    assert link.calls == before + after
+    assert [e for e in host.events if e[0] == "autostart"] == [
+        ("autostart", f"{step.value}: accepted")
+        for step in (*profile.autostart_before_climb, *profile.autostart_after_climb)
+        if step is not AutostartStep.CLIMB
+    ]
 
 
 # ----------------------------------------------------------------------------- messages

@@ -1,13 +1,10 @@
 """What the daemon does about the autopilot: readiness, identity, guided limits, autostart.
 
-The firmware's quirks that the daemon has to respect are gathered here (one place, one
-object per firmware, :class:`AutopilotQuirks`):
-- PX4 enters OFFBOARD only on a live setpoint stream, so the hold setpoint is streamed
-  while READY, except for a lockout after the pilot left OFFBOARD (they took over: stop);
-- ArduPilot arms in GUIDED and takes off in it; PX4 takes off in its own mode, and is
-  switched to OFFBOARD once airborne and streaming;
-- each limits guided control with its own parameters (``GUIDED_LIMIT_PARAMETERS``),
-  which the plan's limits should stay within.
+Where the firmwares differ, the autopilot's profile
+(:mod:`cinepilot.adapters.autopilot`, the configured one) says how: its arming readiness,
+its guided controller's limit parameters, the order of the autostart and how long setpoints
+stream before a guided switch made after the climb. The pre-stream and the takeover lockout
+are the commander's (:meth:`AutopilotProfile.should_prestream`).
 """
 
 from __future__ import annotations
@@ -16,15 +13,14 @@ import asyncio
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
 from typing import Any
 
+from cinepilot.adapters.autopilot import AutopilotProfile, AutostartStep
 from cinepilot.adapters.vehicle import (
-    GUIDED_LIMIT_PARAMETERS,
     ArmingReadiness,
+    VehicleLink,
     VehicleLinkError,
     VehicleTelemetry,
-    arming_readiness,
     identity_problem,
     limits_beyond_vehicle,
 )
@@ -32,36 +28,18 @@ from cinepilot.config.model import VehicleConfig
 from cinepilot.daemon.host import wait_until
 from cinepilot.daemon.shared import FlightPart, Shared
 
-
-@dataclass(frozen=True)
-class AutopilotQuirks:
-    """How one firmware wants to be flown by a companion computer."""
-
-    #: Setpoints must already stream before the switch to the guided mode (PX4 OFFBOARD).
-    prestream_before_guided: bool
-    #: Seconds after the pilot left the guided mode during which nothing is streamed.
-    takeover_lockout_s: float
-    #: The guided mode is entered before arming (ArduPilot GUIDED), else once airborne.
-    guided_before_arming: bool
-
-    @classmethod
-    def for_autopilot(cls, autopilot: str, takeover_lockout_s: float) -> AutopilotQuirks:
-        px4 = autopilot == "px4"
-        return cls(prestream_before_guided=px4, takeover_lockout_s=takeover_lockout_s,
-                   guided_before_arming=not px4)  # fmt: skip
-
-    def prestream(self, now_s: float, left_guided_s: float) -> bool:
-        """Whether to stream the hold setpoint while READY at ``now_s``."""
-        return self.prestream_before_guided and now_s - left_guided_s > self.takeover_lockout_s
+#: Tries of each autostart step before the climb (the round is retried), and after it.
+TRIES_BEFORE_CLIMB = 5
+TRIES_AFTER_CLIMB = 20
 
 
 class Autopilot(FlightPart):
     """Readiness and identity for the status; the limits check and autostart as tasks."""
 
-    def __init__(self, shared: Shared, vehicle: VehicleConfig, quirks: AutopilotQuirks) -> None:
+    def __init__(self, shared: Shared, vehicle: VehicleConfig, profile: AutopilotProfile) -> None:
         super().__init__(shared)
         self.vehicle = vehicle
-        self.quirks = quirks
+        self.profile = profile
         self.autostart_failed = False
         self._identity_said: str | None = None
 
@@ -69,7 +47,7 @@ class Autopilot(FlightPart):
         link = self.host.link
         if link is None:
             return ArmingReadiness(False, "the vehicle link")
-        return arming_readiness(link.telemetry, link.settings.autopilot)
+        return self.profile.arming_readiness(link.telemetry)
 
     def identity(self) -> str | None:
         """The configured-vs-heard vehicle mismatch, said once each time it changes."""
@@ -105,7 +83,7 @@ class Autopilot(FlightPart):
         }
         vehicle: dict[str, float] = {}
         names: dict[str, str] = {}
-        for name, scale, limit in GUIDED_LIMIT_PARAMETERS[link.settings.autopilot]:
+        for name, scale, limit in self.profile.guided_limits:
             try:
                 value = await link.read_parameter(name)
             except VehicleLinkError as exc:
@@ -148,7 +126,7 @@ class Autopilot(FlightPart):
         link = self.host.link
         if link is None:
             return False
-        flavour = link.settings.autopilot
+        profile = self.profile
         t0 = time.monotonic()
         said: str | None = None
         while True:
@@ -167,7 +145,7 @@ class Autopilot(FlightPart):
                                 f"for {r.waiting_for}")  # fmt: skip
 
             def changed(t: VehicleTelemetry, reason: str = r.waiting_for) -> bool:
-                return arming_readiness(t, flavour).waiting_for != reason
+                return profile.arming_readiness(t).waiting_for != reason
 
             try:
                 await link.wait_for(changed, min(10.0, max(timeout_s - waited, 0.0) + 0.01))
@@ -175,27 +153,25 @@ class Autopilot(FlightPart):
                 said = None  # the same reason for 10 s: say it again
 
     async def autostart(self) -> None:
-        """The simulator's way in: wait until ready, guided, arm, take off. Only where allowed.
+        """The simulator's way in: wait until ready, then the profile's steps. Only where
+        the config allows it.
 
-        Arming and the takeoff follow each other at once: both autopilots disarm an armed
-        vehicle that does not take off within a few seconds. A refused step is retried while
-        the vehicle stays ready, up to three rounds; the run then says it gave up, and why.
+        The steps before the climb (guided, arm, takeoff, in the firmware's order) follow
+        each other at once: both autopilots disarm an armed vehicle that does not take off
+        within a few seconds. A refused step retries the round while the vehicle stays
+        ready, up to three rounds; the run then says it gave up, and why. A guided switch
+        after the climb waits ``guided_settle_s`` first, while the hold setpoint streams.
         """
         link = self.host.link
         v = self.vehicle
         if link is None or not (v.allow_arming and v.allow_takeoff and v.allow_mode_change):
             self.host.event("autostart", "not allowed by the config: waiting for the pilot")
             return
-        guided_first = self.quirks.guided_before_arming
         deadline = time.monotonic() + v.arming_wait_s
         for _round in range(3):
             if not await self._wait_until_ready(max(1.0, deadline - time.monotonic())):
                 break
-            if guided_first and not await self._retry("guided mode", link.set_guided_mode, 5):
-                continue
-            if not await self._retry("arm", link.arm, 5):
-                continue
-            if await self._retry("takeoff", lambda: link.takeoff(v.takeoff_altitude_m), 5):
+            if await self._steps(link, self.profile.autostart_before_climb, TRIES_BEFORE_CLIMB):
                 break
         else:
             self._give_up("the vehicle refused to arm and take off")
@@ -214,10 +190,32 @@ class Autopilot(FlightPart):
         if not reached and not self.state.airborne():
             self._give_up("the vehicle did not climb after the takeoff")
             return
-        if not guided_first:
-            # Setpoints are streaming (READY, quirks.prestream), so the switch is accepted.
-            await asyncio.sleep(1.5)
-            await self._retry("offboard", link.set_guided_mode)
+        await self._steps(link, self.profile.autostart_after_climb, TRIES_AFTER_CLIMB,
+                          settle_s=self.profile.guided_settle_s)  # fmt: skip
+
+    async def _steps(
+        self,
+        link: VehicleLink,
+        steps: tuple[AutostartStep, ...],
+        tries: int,
+        settle_s: float = 0.0,
+    ) -> bool:
+        """Each step in turn, each retried up to ``tries`` times; whether all were accepted.
+
+        ``settle_s`` before a guided switch: the setpoints streaming meanwhile (READY) are
+        what the firmware's guided mode needs to accept it.
+        """
+        calls: dict[AutostartStep, Callable[[], Awaitable[Any]]] = {
+            AutostartStep.GUIDED: link.set_guided_mode,
+            AutostartStep.ARM: link.arm,
+            AutostartStep.TAKEOFF: lambda: link.takeoff(self.vehicle.takeoff_altitude_m),
+        }
+        for step in steps:
+            if step is AutostartStep.GUIDED and settle_s > 0.0:
+                await asyncio.sleep(settle_s)
+            if step in calls and not await self._retry(step.value, calls[step], tries):
+                return False
+        return True
 
     def _give_up(self, why: str) -> None:
         self.autostart_failed = True

@@ -4,9 +4,10 @@ Every stream tick decides the engagement (:mod:`cinepilot.daemon.engagement`) fr
 link, the vehicle's snapshot, the targets and the plan, and acts on it within that tick:
 ENGAGED follows the plan (vehicle, gimbal, lens); HOLDING holds where it was when it
 started holding; READY streams the hold setpoint where the autopilot needs a live stream
-to enter its guided mode. The transitions take and release the gimbal (the daemon owns
-it only while it flies the vehicle) and start the shot script. Every command goes
-through the controller's independent clamp, and only a clamped, finite one is sent.
+to enter its guided mode (its profile's ``should_prestream``: not within the takeover
+lockout after the pilot left that mode). The transitions take and release the gimbal
+(the daemon owns it only while it flies the vehicle) and start the shot script. Every
+command goes through the controller's independent clamp; only a clamped one is sent.
 """
 
 from __future__ import annotations
@@ -19,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from cinepilot.adapters.autopilot import AutopilotProfile
 from cinepilot.adapters.vehicle import FlightMode, VehicleLinkError
 from cinepilot.config.model import LensConfig
 from cinepilot.control.commands import GimbalCommand, LensSetpoint, VehicleSetpoint
-from cinepilot.daemon.autopilot import AutopilotQuirks
 from cinepilot.daemon.engagement import Decision, Engagement, EngagementInputs, decide
 from cinepilot.daemon.shared import FlightPart, Shared
 from cinepilot.messages.lens import LensCommand
@@ -33,10 +34,17 @@ class Commander(FlightPart):
     """Owns the engagement, the gimbal's ownership and the emission of commands."""
 
     def __init__(
-        self, shared: Shared, quirks: AutopilotQuirks, lens: LensConfig, setpoint_hz: float
+        self,
+        shared: Shared,
+        profile: AutopilotProfile,
+        lens: LensConfig,
+        setpoint_hz: float,
+        takeover_lockout_s: float | None = None,
     ) -> None:
         super().__init__(shared)
-        self.quirks = quirks
+        #: The autopilot's rules for the guided switch (pre-stream, takeover lockout).
+        self.profile = profile
+        self.takeover_lockout_s = takeover_lockout_s
         self.lens_backend = lens.backend
         self.period_s = 1.0 / setpoint_hz
         self.decision = Decision(Engagement.PASSIVE, "starting")
@@ -101,7 +109,9 @@ class Commander(FlightPart):
                 held = replace(last, stamp_s=now, focal_rate_mm_s=0.0, focus_rate_m_s=0.0,
                                f_number_rate_1_s=0.0)  # fmt: skip
                 await self._emit_lens(self.controller.clamp_lens(held)[0])
-        elif state is Engagement.READY and self.quirks.prestream(now, self.left_guided_s):
+        elif state is Engagement.READY and self.profile.should_prestream(
+            now, self.left_guided_s, self.takeover_lockout_s
+        ):
             sp = self._hold_here(now)
             if sp is not None:
                 await self._emit_vehicle(self._clamped_vehicle(sp))

@@ -10,7 +10,7 @@ The parts, one job each (this module only wires and supervises them):
 - :mod:`~cinepilot.daemon.commander`: at the setpoint rate, the engagement and the commands
   it allows (vehicle, gimbal, lens), each through the independent clamp;
 - :mod:`~cinepilot.daemon.autopilot`: readiness, identity, the guided-limits check and the
-  simulator's autostart, with the firmware's quirks;
+  simulator's autostart, as the autopilot's profile has them;
 - :mod:`~cinepilot.daemon.status`: the status composed from the parts' sections, on Zenoh,
   in the flight log and to systemd.
 
@@ -30,6 +30,7 @@ from collections.abc import Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from cinepilot.adapters.autopilot import autopilot_profile
 from cinepilot.adapters.vehicle import (
     LinkSettings,
     VehicleLink,
@@ -40,7 +41,7 @@ from cinepilot.adapters.zenoh_bus import BusError, ZenohBus, session_config
 from cinepilot.adapters.zenoh_session import ReceivedSample
 from cinepilot.config.model import CinepilotConfig
 from cinepilot.control.solver_process import SolverProcess
-from cinepilot.daemon.autopilot import Autopilot, AutopilotQuirks
+from cinepilot.daemon.autopilot import Autopilot
 from cinepilot.daemon.commander import Commander
 from cinepilot.daemon.controller import PlanMargins, TickController
 from cinepilot.daemon.engagement import Decision
@@ -106,11 +107,12 @@ class Daemon:
         shots = ShotInput(self, self.counters, lambda: self.config, self._adopt_shots)
         self.inputs.register("shot", shots.route())
         shared = Shared(self, self.controller, self.state, self.run_script, self.counters)
-        quirks = AutopilotQuirks.for_autopilot(config.vehicle.autopilot,
-                                               options.px4_takeover_lockout_s)  # fmt: skip
-        self.autopilot = Autopilot(shared, config.vehicle, quirks)
+        # The configured firmware's rules (the heard one must match: identity_problem).
+        profile = autopilot_profile(config.vehicle.autopilot)
+        self.autopilot = Autopilot(shared, config.vehicle, profile)
         self.planner = Planner(shared, self.inputs.reject, options.setpoint_hz)
-        self.commander = Commander(shared, quirks, config.lens, options.setpoint_hz)
+        self.commander = Commander(shared, profile, config.lens, options.setpoint_hz,
+                                   options.px4_takeover_lockout_s)  # fmt: skip
         self.reporter = StatusReporter(
             shared, autopilot=self.autopilot, targets=self.targets, inputs=self.inputs,
             planner=self.planner, commander=self.commander, notifier=self.notifier,
