@@ -39,12 +39,16 @@ T = TypeVar("T")
 ORIGIN_CHECK_S = 0.2
 
 
-class Rejected(Exception):
-    """An input dropped; ``reason`` is its counter key within its route."""
+class Rejected(ValueError):
+    """An input dropped; ``reason`` is its counter key within its route, ``issues`` what
+    its sender is told (path, value, message), where the route answers."""
 
-    def __init__(self, reason: str, detail: str = "") -> None:
+    def __init__(
+        self, reason: str, detail: str = "", issues: tuple[tuple[str, str, str], ...] = ()
+    ) -> None:
         super().__init__(f"{reason}: {detail}" if detail else reason)
         self.reason = reason
+        self.issues = issues
 
 
 @dataclass(frozen=True)
@@ -97,11 +101,12 @@ class InputRegistry:
 class TargetInput:
     """``targets/<id>`` into the tracker.
 
-    The tracker learns the autopilot's WGS84 origin (GPS_GLOBAL_ORIGIN, from the link's
-    telemetry) before each track, so ``wgs84`` tracks are localised once the link knows
-    it. Targets unseen for the tracker's ``forget_after_s`` are forgotten (``prune``) at
-    most every ``stale_after_s``: the tracker holds ``max_targets`` ids, and a detector
-    that hands out new ids would otherwise fill it within minutes.
+    The tracker is given the autopilot's WGS84 origin (GPS_GLOBAL_ORIGIN, from the link's
+    telemetry) once the link knows it, so ``wgs84`` tracks are localised (looked for
+    every ``ORIGIN_CHECK_S``, before a track and from the status loop). Targets unseen for
+    the tracker's ``forget_after_s`` are forgotten (``prune``) every ``stale_after_s``:
+    the tracker holds ``max_targets`` ids, and a detector that hands out new ids would
+    otherwise fill it within minutes.
     """
 
     def __init__(
@@ -258,7 +263,6 @@ class ShotInput:
         self.counters = counters
         self._config = config
         self._adopt = adopt
-        self._issues: list[tuple[str, str, str]] = []
 
     def route(self) -> Route[tuple[bytes, CinepilotConfig]]:
         return Route("shot", self._parse, self._keep, self._rejected)
@@ -269,12 +273,12 @@ class ShotInput:
             return payload, self._config().replace_shots(dict(shots))
         except (BusError, ConfigError) as exc:
             self.host.event("shot", f"rejected: {str(exc)[:300]}")
-            self._issues = (
-                [(i.path, i.value, i.message) for i in exc.issues]
+            issues = (
+                tuple((i.path, i.value, i.message) for i in exc.issues)
                 if isinstance(exc, ConfigError)
-                else [("(message)", "(the shot message)", str(exc))]
+                else (("(message)", "(the shot message)", str(exc)),)
             )
-            raise Rejected("invalid") from None
+            raise Rejected("invalid", issues=issues) from None
 
     def _keep(self, value: tuple[bytes, CinepilotConfig], _now_s: float) -> None:
         payload, config = value
@@ -283,8 +287,8 @@ class ShotInput:
         self.host.event("shot", f"new shot script {name!r}")
         self._verdict(payload, name, [])
 
-    def _rejected(self, payload: bytes, _k: str | None, _now_s: float, _exc: Rejected) -> None:
-        self._verdict(payload, None, self._issues)
+    def _rejected(self, payload: bytes, _k: str | None, _now_s: float, exc: Rejected) -> None:
+        self._verdict(payload, None, list(exc.issues))
 
     def _verdict(
         self, payload: bytes, name: str | None, issues: list[tuple[str, str, str]]
