@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import signal
 import time
 from collections import Counter
@@ -60,7 +59,7 @@ from cinepilot.recorder import channels as ch
 from cinepilot.recorder.mcap_log import FlightRecorder
 from cinepilot.shots.script import ShotScript
 
-__all__ = ["PROGRESS_PERIOD_S", "Daemon", "DaemonError", "DaemonOptions", "status_json"]
+__all__ = ["PROGRESS_PERIOD_S", "Daemon", "DaemonError", "DaemonOptions"]
 
 
 class Daemon:
@@ -333,7 +332,3 @@ def _foxglove_channels() -> dict[str, Any]:
     from cinepilot.recorder.foxglove import encoded_channels
 
     return dict(encoded_channels())
-
-
-def status_json(status: Status) -> str:
-    return json.dumps(status.to_dict())
