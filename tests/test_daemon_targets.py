@@ -44,9 +44,13 @@ class _ClockedDaemon(Daemon):
     def __init__(self, log_dir: Path) -> None:
         super().__init__(SIM_CONFIG, DaemonOptions(log_dir=log_dir, echo_events=False))
         self.bus = ZenohBus(cast(Any, None), PREFIX)  # classify needs no session
+        self.events: list[tuple[str, str]] = []
 
     def now(self) -> float:
         return self.clock_s
+
+    def event(self, kind: str, text: str) -> None:
+        self.events.append((kind, text))
 
 
 def _track(target_id: str, stamp_s: float) -> bytes:
@@ -84,6 +88,8 @@ def test_forgotten_targets_leave_the_status(tmp_path: Path) -> None:
     daemon.clock_s = NOW_S + forget_s + 1.0
     daemon.handle_sample(ReceivedSample(f"{PREFIX}/targets/new", _track("new", daemon.clock_s)))
     assert daemon.tracker.target_ids == ("new",)
+    assert daemon.status().inputs.targets.keys() == {"new"}
+    assert any(k == "targets" and "forgot old" in t for k, t in daemon.events)
     daemon._executor.shutdown(wait=False)
 
 

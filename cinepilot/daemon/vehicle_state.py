@@ -133,7 +133,9 @@ class VehicleState:
     # ---------------------------------------------------------------------- history
     def record(self, now_s: float) -> None:
         """Add the newest pose and gimbal attitude to the history, each stamped when it
-        was received (on the daemon's clock: ``now_s`` less its age on the link's)."""
+        was received (on the daemon's clock: ``now_s`` less its age on the link's); a pose
+        pairs the latest position and attitude, stamped with the later of the two. Sampled
+        at the stream's rate: telemetry between two stream ticks is interpolated over."""
         tel = self.telemetry
         if tel is None:
             return
