@@ -28,10 +28,14 @@ _SCALARS = ("focal_length_mm", "focus_distance_m", "f_number")
 
 @dataclass(frozen=True)
 class PlanMessage(SchemaMessage):
+    """The horizon from ``stamp_s`` (the snapshot's time, daemon clock) every ``dt_s``;
+    one row per node, N + 1 of them."""
+
     SCHEMA: ClassVar[str] = PLAN_SCHEMA
 
     stamp_s: float
     dt_s: float
+    #: ``mpc`` (solved), ``previous`` (the rest of an earlier plan) or ``hold``.
     kind: str
     position_ned_m: list[list[float]]
     velocity_ned_m_s: list[list[float]]
