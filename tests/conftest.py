@@ -61,15 +61,15 @@ def pytest_configure(config: pytest.Config) -> None:
 _LAYER_MODULES = {
     "unit": """
     test_autopilot_profile test_commands_safety test_config test_console_view test_costs
-    test_estimation test_fuzz_config test_fuzz_inputs test_geodesy test_geometry
-    test_gimbal_frames test_lens_sim test_mavlink_records test_messages test_motion test_optics
-    test_presets test_renderer test_scene test_shots test_sitl_pacing test_sitl_profiles
-    test_tracks
+    test_daemon_history test_daemon_parts test_estimation test_fuzz_config test_fuzz_inputs
+    test_geodesy test_geometry test_gimbal_frames test_lens_sim test_mavlink_records
+    test_messages test_motion test_optics test_presets test_renderer test_scene test_shots
+    test_sitl_pacing test_sitl_profiles test_tracks
     """,
     "integration": """
     test_closed_loop test_console_api test_console_listen test_console_secure
-    test_daemon_bus test_daemon_faults test_foxglove test_link_backend test_mpc
-    test_offline_loop test_readiness test_recorder test_sdnotify test_signing_e2e
+    test_daemon_bus test_daemon_faults test_daemon_targets test_foxglove test_link_backend
+    test_mpc test_offline_loop test_readiness test_recorder test_sdnotify test_signing_e2e
     test_sitl_firmware_ports test_sitl_mavsdk test_sitl_vehicle test_solver_code
     test_solver_process test_systemd_unit test_terminal test_vehicle_link
     test_vehicle_link_mavsdk test_zenoh_nodes test_zenoh_security

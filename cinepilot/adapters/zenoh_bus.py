@@ -32,9 +32,8 @@ from cinepilot.adapters.zenoh_session import (
     declare_bridged_subscriber,
 )
 from cinepilot.messages.lens import LensCommand, encode
-
-STATUS_SCHEMA = "cinepilot/status/1"
-PLAN_SCHEMA = "cinepilot/plan/1"
+from cinepilot.messages.plan import PLAN_SCHEMA
+from cinepilot.messages.status import STATUS_SCHEMA
 
 
 class BusError(RuntimeError):
@@ -159,8 +158,6 @@ class ZenohBus:
 
 
 __all__ = [
-    "PLAN_SCHEMA",
-    "STATUS_SCHEMA",
     "BusError",
     "ZenohBus",
     "ZenohSessionError",

@@ -30,13 +30,14 @@ from typing import Any
 
 import zenoh
 
-from cinepilot.adapters.zenoh_bus import PLAN_SCHEMA, STATUS_SCHEMA
 from cinepilot.adapters.zenoh_session import QueueBridge, ReceivedSample, SampleBridge
 from cinepilot.config.errors import ConfigError
 from cinepilot.config.model import CinepilotConfig
 from cinepilot.messages import strict_json
 from cinepilot.messages.errors import MessageError
+from cinepilot.messages.plan import PLAN_SCHEMA
 from cinepilot.messages.shots import SHOT_VERDICT_SCHEMA, encode_shot_message, parse_shot_message
+from cinepilot.messages.status import STATUS_SCHEMA
 from cinepilot.messages.targets import TargetTrack, parse_track
 from cinepilot.shots.script import ShotScript
 
