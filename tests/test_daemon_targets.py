@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, cast
 
 import pytest
-from cinepilot.estimation.tracks import SCHEMA_ID, PositionNed, TargetTrack
 
 from cinepilot.adapters.zenoh_bus import ZenohBus
 from cinepilot.adapters.zenoh_session import ReceivedSample
@@ -26,6 +25,7 @@ from cinepilot.config.shipped import shipped_config_path
 from cinepilot.core.geodesy import GeodeticPosition, LocalTangentPlane
 from cinepilot.daemon.engagement import Engagement
 from cinepilot.daemon.service import Daemon, DaemonOptions
+from cinepilot.messages.targets import SCHEMA_ID, PositionNed, TargetTrack
 from sitl import system as sitl_system
 from sitl.scene import Scene
 from sitl.system import flying_system

@@ -23,8 +23,7 @@ from cinepilot.adapters.zenoh_session import (
     loopback_config,
     open_session,
 )
-from cinepilot.messages.errors import MessageError as TrackError
-from cinepilot.messages.errors import Reason as RejectReason
+from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.lens import (
     LensCommand,
     LensState,
@@ -234,20 +233,20 @@ def test_scene_node_tracks_parse_and_faults_arrive() -> None:
                     seen[target_id] = seen.get(target_id, 0) + 1
                 assert set(seen) == {"man", "woman"}
 
-                async def reason_of_next_bad(key_suffix: str) -> RejectReason:
+                async def reason_of_next_bad(key_suffix: str) -> Reason:
                     while True:
                         sample = await next_sample(bridge)
                         if sample.key.rsplit("/", 1)[1] != key_suffix:
                             continue
                         try:
                             parse_track(sample.payload, expected_id=key_suffix)
-                        except TrackError as exc:
+                        except MessageError as exc:
                             return exc.reason
 
                 node.inject_malformed("man")
-                assert await reason_of_next_bad("man") is RejectReason.MALFORMED
+                assert await reason_of_next_bad("man") is Reason.MALFORMED
                 node.inject_nan("woman")
-                assert await reason_of_next_bad("woman") is RejectReason.NON_FINITE
+                assert await reason_of_next_bad("woman") is Reason.NON_FINITE
 
                 node.inject_future("man", ahead_s=30.0)
                 while True:
