@@ -15,6 +15,7 @@ import pytest
 from cinepilot.cli import main
 from cinepilot.control import codegen
 from cinepilot.control import mpc as mpc_module
+from cinepilot.control import solvers as solvers_module
 from cinepilot.control.mpc import CineMpc
 from cinepilot.control.plan import Plan
 from cinepilot.control.settings import MpcSettings
@@ -179,7 +180,7 @@ def test_compiled_cache_is_reused_and_invalidated_by_the_shape(tmp_path):
 
 def test_a_missing_compiler_falls_back_with_one_message(monkeypatch, caplog, tmp_path):
     monkeypatch.setenv("CC", "")
-    monkeypatch.setattr(mpc_module, "_said_interpreted", False)
+    monkeypatch.setattr(solvers_module, "_said_interpreted", False)
     assert codegen.find_compiler() is None
     with caplog.at_level(logging.WARNING, logger="cinepilot.solver"):
         a = CineMpc(SMALL, CAMERA, cache_dir=tmp_path)
@@ -275,7 +276,11 @@ def test_rti_residuals_describe_the_nlps_objective():
     mpc = CineMpc(MpcSettings(rescue_solver=None), CAMERA)
     w, p = mpc._nlp["x"], mpc._nlp["p"]
     f = ca.Function("f", [w, p], [mpc._nlp["f"]])
-    f_gn = ca.Function("f_gn", [w, p], [rti.objective_from_residuals(mpc, w, p)])
+    # Both come from the one declaration (problem/declare.py): the NLP's objective is the
+    # residuals' value, the Gauss-Newton model their squares and smooth norms.
+    f_gn = ca.Function(
+        "f_gn", [w, p], [rti.gauss_newton_objective(mpc.transcription.residuals(w, p))]
+    )
     x, ref = _problem(mpc.settings)
     p_num, _ = mpc.parameters(x, ref, np.zeros(3))
     rng = np.random.default_rng(2)

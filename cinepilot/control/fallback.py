@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from cinepilot.control.plan import Plan
+from cinepilot.core import backend as B
 from cinepilot.core import model
 from cinepilot.core.geometry import FloatArray
 
@@ -22,21 +24,52 @@ from cinepilot.core.geometry import FloatArray
 AccelerationLimit = float | Sequence[float]
 
 
+def braking_acceleration(velocity: Any, dt_s: float, box: Any) -> Any:
+    """The braking law, written once for numbers and CasADi symbols: the acceleration
+    that brings ``velocity`` (NED) to zero within one step ``dt_s`` where the limits allow,
+    else along the velocity at the limit (a straight stop: the horizontal part's norm
+    within ``box[0]``, the vertical part within ``box[2]``). The fallback's plans and the
+    real-time iteration's compiled guess both brake by it."""
+    a = -velocity / dt_s
+    horizontal = B.sqrt(a[0] * a[0] + a[1] * a[1])
+    scale = B.if_else(horizontal > box[0], box[0] / B.fmax(horizontal, 1e-300), 1.0)
+    return B.vector([a[0] * scale, a[1] * scale, B.fmin(B.fmax(a[2], -box[2]), box[2])])
+
+
 def braking_input(
     x: FloatArray, dt_s: float, max_acceleration_m_s2: AccelerationLimit
 ) -> FloatArray:
-    """Input that brings the velocity towards zero as fast as the limit allows, along the
-    velocity (a straight stop, its horizontal norm within the horizontal limit, its
-    vertical part within the vertical one); no rotation, no lens motion."""
+    """Input of :func:`braking_acceleration` from state ``x``; no rotation, no lens motion."""
     box = np.broadcast_to(np.asarray(max_acceleration_m_s2, dtype=float), (3,))
     u = np.zeros(model.NU)
-    a = -np.asarray(x[model.V], dtype=float) / dt_s
-    horizontal = float(np.hypot(a[0], a[1]))
-    if horizontal > box[0]:
-        a[0:2] *= box[0] / horizontal
-    a[2] = min(max(a[2], -box[2]), box[2])
-    u[model.ACC] = a
+    u[model.ACC] = braking_acceleration(np.asarray(x[model.V], dtype=float), dt_s, box)
     return u
+
+
+def fallback_plan(
+    state: FloatArray | None,
+    now_s: float,
+    previous: Plan | None,
+    dt_s: float,
+    horizon: int,
+    max_acceleration_m_s2: AccelerationLimit,
+) -> Plan:
+    """The one fallback: the rest of ``previous`` from ``now_s`` (then braking) while it
+    lasts, else braking to a hold from ``state``, else (no usable state: not a finite
+    vector of the model's size) from the end of ``previous``. With neither, a zero plan
+    is the only finite answer: a caller without any vehicle state must not be
+    commanding (the daemon's state machine is passive without fresh state)."""
+    x = None if state is None else np.asarray(state, dtype=float).reshape(-1)
+    usable = x is not None and x.shape == (model.NX,) and bool(np.all(np.isfinite(x)))
+    if previous is not None and now_s < previous.end_s:
+        return continue_plan(previous, now_s, horizon, max_acceleration_m_s2)
+    if usable and x is not None:
+        return hold_plan(x, now_s, dt_s, horizon, max_acceleration_m_s2)
+    if previous is not None:
+        return hold_plan(previous.states[-1], now_s, dt_s, horizon, max_acceleration_m_s2)
+    zeros = np.zeros((horizon + 1, model.NX))
+    zeros[:, model.ROT] = np.eye(3).reshape(9)
+    return Plan(now_s, dt_s, zeros, np.zeros((horizon, model.NU)), kind="hold")
 
 
 def hold_plan(

@@ -18,8 +18,9 @@ rotation error), H = sum J_r' (d2 phi / dr2) J_r, positive semidefinite by const
 and without the multipliers an exact Hessian would need. The constraints' curvature is
 dropped, as in acados' GN-RTI.
 
-The residual form below must describe the same objective as :meth:`CineMpc._stage_costs`
-and ``_regularisation``; a test checks that the two agree at random points.
+The Gauss-Newton model comes from the problem's declared residuals (problem/declare.py),
+the very ones the NLP's objective is the value of: the two cannot describe different
+objectives.
 """
 
 from __future__ import annotations
@@ -27,19 +28,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import casadi as ca
 import numpy as np
 import numpy.typing as npt
 
 from cinepilot.control import codegen
+from cinepilot.control.fallback import braking_acceleration
+from cinepilot.control.problem.declare import Residual
+from cinepilot.control.problem.transcription import Transcription
+from cinepilot.control.rti_buffers import Bound, Buffers, within
 from cinepilot.core import costs, model
-from cinepilot.core.geometry import FloatArray, camera_roll_sine
-from cinepilot.core.optics import inverse_far_limit_per_m, near_limit_m
-
-if TYPE_CHECKING:
-    from cinepilot.control.mpc import CineMpc
+from cinepilot.core.geometry import FloatArray
 
 #: Levenberg term on the Gauss-Newton Hessian: the state blocks are only semidefinite.
 _LEVENBERG = 1e-6
@@ -73,64 +74,29 @@ class RtiResult:
     feasible: bool
 
 
-def residuals(mpc: CineMpc, w: Any, p: Any) -> tuple[Any, list[tuple[Any, Any, float]]]:
-    """The objective as ``sum(r**2) + sum_i phi_i(e_i)``: the stacked square residuals
-    ``r`` and the pseudo-Huber rotation terms ``(e_i, weight_i, smoothing)``."""
-    s = mpc.settings
-    lay = mpc._layout
-    n = s.horizon
-    stride = model.NX + model.NU
-    reg = s.regularisation
-    sq: list[Any] = []
-    huber: list[tuple[Any, Any, float]] = []
-    for k in range(n + 1):
-        x = w[k * stride : k * stride + model.NX]
-        if k < n:
-            u = w[k * stride + model.NX : (k + 1) * stride]
-            sq.append(ca.sqrt(reg.acceleration) * u[model.ACC])
-            sq.append(ca.sqrt(reg.gimbal_rate) * u[model.OMEGA])
-            sq.append(ca.sqrt(reg.focal_rate) * u[6])
-            sq.append(ca.sqrt(reg.focus_rate) * u[7])
-            sq.append(ca.sqrt(reg.f_number_rate) * u[8])
-        if k == 0:
-            continue
-        rot = model.rotation_of(x)
-        pos = x[model.P]
-        f_mm, focus_m, f_number = x[model.FOCAL], x[model.FOCUS], x[model.APERTURE]
-        o = lay.stage(k)
-        coc = mpc.camera.coc_mm
-        near_err = near_limit_m(f_mm, f_number, focus_m, coc) - p[o]
-        far_err = p[o + 2] * (inverse_far_limit_per_m(f_mm, f_number, focus_m, coc) - p[o + 1])
-        sq.append(ca.sqrt(p[o + 3]) * near_err)
-        sq.append(ca.sqrt(p[o + 4]) * far_err)
-        sq.append(ca.sqrt(reg.camera_roll) * camera_roll_sine(rot))
-        m = lay.motion(k)
-        sq.append(ca.sqrt(reg.velocity_match) * (x[model.V] - p[m : m + 3]))
-        for i in range(lay.max_targets):
-            t = lay.target(k, i)
-            target_pos = p[t : t + 3]
-            sq.append(ca.sqrt(p[t + 4]) * (costs.distance_m(pos, target_pos) - p[t + 3]))
-            desired = ca.reshape(p[t + 5 : t + 14], 3, 3).T
-            huber.append((ca.vec(rot - desired), p[t + 14], s.rotation_norm_smoothing))
-        for j in range(lay.max_points):
-            q = lay.point(k, j)
-            e = costs.image_point_error_px(
-                mpc.camera, rot, pos, f_mm, p[q : q + 3], p[q + 3 : q + 5]
-            )
-            if s.image_huber_px is None:
-                sq.append(ca.sqrt(p[q + 5]) * e)
-            else:
-                d = s.image_huber_px
-                huber.append((e, 2.0 * d * p[q + 5], d))
-    return ca.vertcat(*sq), huber
-
-
-def objective_from_residuals(mpc: CineMpc, w: Any, p: Any) -> Any:
-    r, huber = residuals(mpc, w, p)
+def gauss_newton_objective(residuals: list[list[Residual]]) -> Any:
+    """The objective as its Gauss-Newton model sees it: ``sum w |r|^2`` over the squares
+    (stacked as ``sqrt(w) r``) plus ``gain w (sqrt(|e|^2 + eps^2) - eps)`` over the smooth
+    norms. The same value as the NLP's objective (one declaration): kept for the test
+    that checks the identity numerically."""
+    r, huber = _split(residuals)
     f = ca.sumsqr(r)
     for e, weight, eps in huber:
         f += weight * costs.smooth_norm_minus_eps(ca.sumsqr(e), eps)
     return f
+
+
+def _split(residuals: list[list[Residual]]) -> tuple[Any, list[tuple[Any, Any, float]]]:
+    """The squares stacked as ``sqrt(w) r`` and the smooth norms as ``(e, gain w, eps)``."""
+    sq: list[Any] = []
+    huber: list[tuple[Any, Any, float]] = []
+    for group in residuals:
+        for res in group:
+            if res.huber_eps is None:
+                sq.append(ca.sqrt(res.weight) * res.r)
+            else:
+                huber.append((res.r, res.curvature_weight(), res.huber_eps))
+    return ca.vertcat(*sq), huber
 
 
 #: A state's step in the QP: position, velocity, the rotation's tangent (R (I + [d]x), body
@@ -160,8 +126,8 @@ class QpLayout:
     ng: tuple[int, ...]
 
 
-def qp_layout(mpc: CineMpc) -> QpLayout:
-    n = mpc.settings.horizon
+def qp_layout(tr: Transcription) -> QpLayout:
+    n = tr.n
     stride = model.NX + model.NU
     w_index: list[int] = []
     input_qp: list[int] = []
@@ -178,7 +144,7 @@ def qp_layout(mpc: CineMpc) -> QpLayout:
     row_source: list[int] = []
     ng: list[int] = []
     at = 0
-    for k, kinds in enumerate(stage_row_kinds(mpc)):
+    for k, kinds in enumerate(tr.row_kinds):
         if k < n:
             row_source += [-1] * NXI
         rows = [at + i for i, kind in enumerate(kinds) if kind not in ("dynamics", "initial")]
@@ -203,7 +169,7 @@ def _stepped_state(x: Any, xi: Any) -> Any:
     return ca.vertcat(x[0:6] + xi[0:6], ca.reshape(rot.T, 9, 1), x[15:18] + xi[9:12])
 
 
-def qp_function(mpc: CineMpc) -> ca.Function:
+def qp_function(tr: Transcription) -> ca.Function:
     """``(w, p) -> (H, grad f, g, J_g)`` of the Gauss-Newton QP at ``w``, over the step of
     every input and of every state but x_0 in the step's coordinates (:data:`NXI`, see
     :class:`QpLayout`).
@@ -218,12 +184,11 @@ def qp_function(mpc: CineMpc) -> ca.Function:
     ``vee(skew(F' R_{k+1})) + d_{k+1}`` for the rotation (F: f's rotation; zero at a rolled
     out iterate), negated: HPIPM reads a stage's dynamics as ``A x_k + B u_k - x_{k+1}``.
     Only the inputs' step is taken: the states are rolled out from x_0 again."""
-    s = mpc.settings
-    n = s.horizon
+    n = tr.n
     stride = model.NX + model.NU
-    nlp = mpc._nlp
+    nlp = tr.nlp
     w, p = nlp["x"], nlp["p"]
-    lay = qp_layout(mpc)
+    lay = qp_layout(tr)
     q = ca.SX.sym("q", len(lay.w_index))
     # The NLP's variables moved by the QP's step q.
     parts: list[Any] = [w[0 : model.NX]]
@@ -244,7 +209,7 @@ def qp_function(mpc: CineMpc) -> ca.Function:
     def at_zero(expr: Any) -> Any:
         return ca.substitute(expr, q, zero)
 
-    r, huber = residuals(mpc, w_q, p)
+    r, huber = _split(tr.residuals(w_q, p))
     jr = at_zero(ca.jacobian(r, q))
     h = 2.0 * ca.mtimes(jr.T, jr)
     for e, weight, eps in huber:
@@ -265,7 +230,7 @@ def qp_function(mpc: CineMpc) -> ca.Function:
     # business; normalised (gradient at most 1), HPIPM's absolute tolerances mean something.
     scale = 1.0 / ca.fmax(1.0, ca.mmax(ca.fabs(grad)))
     g_nlp = ca.Function("g", [w, p], [nlp["g"]])(w_q, p)
-    step = model.symbolic_step(s.dt_s)
+    step = model.symbolic_step(tr.problem.dt_s)
     # Stage by stage: the dynamics rows in the step's coordinates, then the NLP's path and
     # acceleration rows of the stage.
     ordered: list[Any] = []
@@ -301,35 +266,14 @@ def qp_function(mpc: CineMpc) -> ca.Function:
     )
 
 
-def stage_row_kinds(mpc: CineMpc) -> list[list[str]]:
-    """What each row of the NLP's constraint vector is, stage by stage (k = 0..N), in the
-    order CineMpc builds them: a stage's dynamics ("dynamics"), its initial rows
-    ("initial") or path constraints ("distance", "speed", "geofence", "pitch", "roll"),
-    then its input's horizontal acceleration rows ("acceleration")."""
-    n = mpc.settings.horizon
-    path = ["distance"] * mpc.settings.max_targets + ["speed", "geofence", "pitch", "roll"]
-    acceleration = ["acceleration"] * len(model.HORIZONTAL_ACCELERATION_DIRECTIONS)
-    stages: list[list[str]] = []
-    for k in range(n + 1):
-        kinds: list[str] = []
-        if k < n:
-            kinds += ["dynamics"] * model.NX
-        kinds += ["initial"] * model.NX if k == 0 else path
-        if k < n:
-            kinds += acceleration
-        stages.append(kinds)
-    return stages
-
-
-def rollout_function(mpc: CineMpc) -> ca.Function:
+def rollout_function(tr: Transcription) -> ca.Function:
     """``w -> w`` with the states re-simulated from x_0 through the model under w's
     inputs: the plan flown is always a trajectory of the model (the QP's linearised
     dynamics leave a defect where the rotation turns)."""
-    s = mpc.settings
-    n = s.horizon
+    n = tr.n
     stride = model.NX + model.NU
-    w = ca.SX.sym("w", mpc._nw)
-    step = model.symbolic_step(s.dt_s)
+    w = ca.SX.sym("w", tr.nw)
+    step = model.symbolic_step(tr.problem.dt_s)
     x = w[0 : model.NX]
     out = []
     for k in range(n):
@@ -340,14 +284,14 @@ def rollout_function(mpc: CineMpc) -> ca.Function:
     return ca.Function("rti_rollout", [w], [ca.densify(ca.vertcat(*out))], ["w"], ["w_model"])
 
 
-def guess_function(mpc: CineMpc) -> ca.Function:
+def guess_function(tr: Transcription) -> ca.Function:
     """``(x0, u, keep, box) -> w``: the model's rollout from ``x0`` under the inputs
     ``u`` (N x NU, row-major), where ``keep[k]`` is 0 the input at step k replaced by the
-    braking input from the state reached there (``fallback.braking_input``, within the
-    acceleration box ``box``): a shifted plan and the braking after its end, in one call."""
-    s = mpc.settings
-    n = s.horizon
-    dt = s.dt_s
+    braking input from the state reached there (``fallback.braking_acceleration``, within
+    the acceleration box ``box``): a shifted plan and the braking after its end, in one
+    call."""
+    n = tr.n
+    dt = tr.problem.dt_s
     x0 = ca.SX.sym("x0", model.NX)
     u_all = ca.SX.sym("u", n * model.NU)
     keep = ca.SX.sym("keep", n)
@@ -357,15 +301,7 @@ def guess_function(mpc: CineMpc) -> ca.Function:
     out = []
     for k in range(n):
         u_given = u_all[k * model.NU : (k + 1) * model.NU]
-        a = -x[model.V] / dt
-        horizontal = ca.sqrt(a[0] * a[0] + a[1] * a[1])
-        scale = ca.if_else(horizontal > box[0], box[0] / ca.fmax(horizontal, 1e-300), 1.0)
-        brake = ca.vertcat(
-            a[0] * scale,
-            a[1] * scale,
-            ca.fmin(ca.fmax(a[2], -box[2]), box[2]),
-            ca.SX.zeros(model.NU - 3),
-        )
+        brake = ca.vertcat(braking_acceleration(x[model.V], dt, box), ca.SX.zeros(model.NU - 3))
         u = keep[k] * u_given + (1.0 - keep[k]) * brake
         out += [x, u]
         x = step(x, u)
@@ -379,41 +315,43 @@ def guess_function(mpc: CineMpc) -> ca.Function:
     )
 
 
-def terms_function(mpc: CineMpc) -> ca.Function:
-    """``(w, p) -> terms``: the objective's four terms (dof, image, pose, regularisation)
-    of :meth:`CineMpc._build`, stacked, for the plan's cost breakdown."""
-    nlp = mpc._nlp
-    stacked = ca.densify(ca.vertcat(*mpc._terms(nlp["x"], nlp["p"])))
+def terms_function(tr: Transcription) -> ca.Function:
+    """``(w, p) -> terms``: the objective's four terms (dof, image, pose, regularisation),
+    stacked, for the plan's cost breakdown."""
+    nlp = tr.nlp
+    stacked = ca.densify(ca.vertcat(*tr.terms(nlp["x"], nlp["p"])))
     return ca.Function("rti_terms", [nlp["x"], nlp["p"]], [stacked], ["w", "p"], ["terms"])
 
 
-def constraint_function(mpc: CineMpc) -> ca.Function:
+def constraint_function(tr: Transcription) -> ca.Function:
     """``(w, p) -> g``: the constraints alone, to check the iterate a step ends on."""
-    nlp = mpc._nlp
+    nlp = tr.nlp
     return ca.Function("rti_g", [nlp["x"], nlp["p"]], [ca.densify(nlp["g"])], ["w", "p"], ["g"])
 
 
 class RealTimeIteration:
-    """The compiled QP data function and the HPIPM QP of one CineMpc problem."""
+    """The compiled QP data function and the HPIPM QP of one transcribed problem;
+    ``fingerprint`` keys its compiled library (the NLP's, see CineMpc.fingerprint)."""
 
     def __init__(
         self,
-        mpc: CineMpc,
+        tr: Transcription,
+        fingerprint: dict[str, object],
         compiled: bool,
         cache_dir: Path | None,
         progress: Callable[[str], object] | None,
     ) -> None:
-        fn = qp_function(mpc)
-        g_fn = constraint_function(mpc)
-        roll_fn = rollout_function(mpc)
-        guess_fn = guess_function(mpc)
-        terms_fn = terms_function(mpc)
+        fn = qp_function(tr)
+        g_fn = constraint_function(tr)
+        roll_fn = rollout_function(tr)
+        guess_fn = guess_function(tr)
+        terms_fn = terms_function(tr)
         functions = [fn, g_fn, roll_fn, guess_fn, terms_fn]
         self.library: codegen.CompiledLibrary | None = None
         if compiled:
             compiler = codegen.find_compiler()
             if compiler is not None:
-                fp = {**mpc.fingerprint(), "rti": "gauss-newton-5"}
+                fp = {**fingerprint, "rti": "gauss-newton-5"}
 
                 def write(path: str) -> None:
                     cg = ca.CodeGenerator(Path(path).name)
@@ -422,7 +360,7 @@ class RealTimeIteration:
                     cg.generate(str(Path(path).parent) + "/")
 
                 self.library = codegen.ensure_library(
-                    f"cinempc_rti_n{mpc.settings.horizon}",
+                    f"cinempc_rti_n{tr.n}",
                     fp,
                     write,
                     compiler,
@@ -433,9 +371,8 @@ class RealTimeIteration:
             lib = str(self.library.path)
             fn, g_fn, roll_fn, guess_fn, terms_fn = (ca.external(f.name(), lib) for f in functions)
         self._fn, self._g, self._rollout = fn, g_fn, roll_fn
-        s = mpc.settings
-        n = s.horizon
-        self.layout = lay = qp_layout(mpc)
+        n = tr.n
+        self.layout = lay = qp_layout(tr)
         self._dynamics_rows = lay.row_source < 0
         self._path_rows = np.flatnonzero(~self._dynamics_rows)
         self._path_source = lay.row_source[self._path_rows]
@@ -467,17 +404,19 @@ class RealTimeIteration:
                 },
             },
         )
-        self._buffers = _Buffers(self._fn, self._qp, self._rollout, self._g, lay)
+        self._buffers = Buffers(
+            self._fn, self._qp, self._rollout, self._g, lay.input_qp, lay.input_w
+        )
         self._guess_in = (
             np.zeros(model.NX),
             np.zeros(n * model.NU),
             np.zeros(n),
             np.zeros(3),
         )
-        self._guess_out = np.zeros(mpc._nw)
-        self._guess = _Bound(guess_fn, list(self._guess_in), [self._guess_out])
+        self._guess_out = np.zeros(tr.nw)
+        self._guess = Bound(guess_fn, list(self._guess_in), [self._guess_out])
         self._terms_out = np.zeros(4)
-        self._terms = _Bound(terms_fn, [self._buffers.w, self._buffers.p], [self._terms_out])
+        self._terms = Bound(terms_fn, [self._buffers.w, self._buffers.p], [self._terms_out])
 
     def guess(
         self, x0: FloatArray, inputs: FloatArray, keep: FloatArray, box: FloatArray
@@ -544,120 +483,8 @@ class RealTimeIteration:
                 continue  # neither the end nor converged: the feasibility check can wait
             # The NLP's own constraint vector (not negated): the plan must meet it.
             b.constraints()
-            feasible = _within(b.w, b.g, lbw, ubw, lbg, ubg, tol)
+            feasible = within(b.w, b.g, lbw, ubw, lbg, ubg, tol)
             if feasible:
                 return RtiResult(b.w.copy(), b.g.copy(), done, qp_ok=True, feasible=True)
         # The last step is always checked (settle <= steps): g is the NLP's at w.
         return RtiResult(b.w.copy(), b.g.copy(), steps, qp_ok=True, feasible=feasible)
-
-
-class _Buffers:
-    """The iteration's arrays, bound once to the compiled functions' and the QP's own
-    argument and result memory (CasADi's ``Function.buffer``): a step passes no array
-    through Python's call machinery (measured at N = 5: QP data and QP 0.41 ms a step
-    against 0.71 ms through ``Function.__call__``, the same result to the last bit)."""
-
-    def __init__(
-        self,
-        fn: ca.Function,
-        qp: ca.Function,
-        rollout: ca.Function,
-        g_fn: ca.Function,
-        layout: QpLayout,
-    ) -> None:
-        self._input_qp, self._input_w = layout.input_qp, layout.input_w
-        nw = fn.sparsity_in(0).numel()
-        nq = fn.sparsity_out(1).numel()  # the QP's variables: all but x_0's
-        self.w = np.zeros(nw)
-        self.p = np.zeros(fn.sparsity_in(1).numel())
-        self.h = np.zeros(fn.sparsity_out(0).nnz())
-        self.grad = np.zeros(nq)
-        self.g_qp = np.zeros(fn.sparsity_out(2).numel())
-        self.jg = np.zeros(fn.sparsity_out(3).nnz())
-        self.lba = np.zeros(self.g_qp.shape)
-        self.uba = np.zeros(self.g_qp.shape)
-        self.lbx = np.zeros(nq)
-        self.ubx = np.zeros(nq)
-        self.dw = np.zeros(nq)
-        self.stepped = np.zeros(nw)
-        self.g = np.zeros(g_fn.sparsity_out(0).numel())
-        self._fn = _Bound(fn, [self.w, self.p], [self.h, self.grad, self.g_qp, self.jg])
-        qp_in = {"h": self.h, "g": self.grad, "a": self.jg, "lba": self.lba, "uba": self.uba}
-        qp_in |= {"lbx": self.lbx, "ubx": self.ubx}
-        self._qp = _Bound(
-            qp,
-            [qp_in.get(name) for name in qp.name_in()],
-            [self.dw if name == "x" else None for name in qp.name_out()],
-        )
-        self._roll = _Bound(rollout, [self.stepped], [self.w])
-        self._g = _Bound(g_fn, [self.w, self.p], [self.g])
-
-    def qp_data(self) -> None:
-        self._fn.run()
-
-    def solve_qp(self) -> bool:
-        """The QP at the current data into ``dw``: True where HPIPM says it succeeded."""
-        self._qp.run()
-        return bool(self._qp.buffer.stats().get("success", False))
-
-    def roll_out(self) -> None:
-        """``w``'s inputs stepped by ``dw``'s, the states rolled out from x_0 under them."""
-        self.stepped[:] = self.w
-        self.stepped[self._input_w] += self.dw[self._input_qp]
-        self._roll.run()
-
-    def constraints(self) -> None:
-        self._g.run()
-
-
-class _Bound:
-    """``fn``'s evaluation buffer over fixed arrays (each one the nonzeros of its argument
-    or result; None: a zero argument or a discarded result, owned here). The pointers are
-    set again before every evaluation: CasADi's conic (HPIPM) rewrites the buffer's result
-    pointers when it runs, and from its second evaluation on left ``x`` unwritten (found
-    here: the second QP of an iteration returned the first one's step)."""
-
-    def __init__(
-        self, fn: ca.Function, args: list[FloatArray | None], results: list[FloatArray | None]
-    ) -> None:
-        self.name = fn.name()
-        self.buffer, self._run = fn.buffer()
-        self._args = [_checked(fn.name_in(i), fn.sparsity_in(i), a) for i, a in enumerate(args)]
-        self._results = [
-            _checked(fn.name_out(i), fn.sparsity_out(i), r) for i, r in enumerate(results)
-        ]
-
-    def run(self) -> None:
-        buf = self.buffer
-        for i, arr in enumerate(self._args):
-            buf.set_arg(i, memoryview(arr))  # type: ignore[arg-type, call-arg]
-        for i, arr in enumerate(self._results):
-            buf.set_res(i, memoryview(arr))  # type: ignore[arg-type, call-arg]
-        self._run()
-
-
-def _checked(name: str, sp: ca.Sparsity, arr: FloatArray | None) -> FloatArray:
-    if arr is None:
-        return np.zeros(sp.nnz())
-    if arr.shape != (sp.nnz(),) or arr.dtype != np.float64 or not arr.flags.c_contiguous:
-        raise ValueError(f"buffer for {name}: {arr.shape} {arr.dtype}, needs ({sp.nnz()},)")
-    return arr
-
-
-def _within(
-    w: FloatArray,
-    g: FloatArray,
-    lbw: FloatArray,
-    ubw: FloatArray,
-    lbg: FloatArray,
-    ubg: FloatArray,
-    tol: float,
-) -> bool:
-    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
-        return False
-    return bool(
-        np.all(w >= lbw - tol)
-        and np.all(w <= ubw + tol)
-        and np.all(g >= lbg - tol)
-        and np.all(g <= ubg + tol)
-    )

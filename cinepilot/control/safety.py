@@ -15,6 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from cinepilot.control.commands import GimbalCommand, LensSetpoint, VehicleSetpoint
+from cinepilot.control.problem.keepouts.people import People
 from cinepilot.control.settings import LensLimits, SafetyLimits
 from cinepilot.core.geometry import FloatArray
 
@@ -85,18 +86,14 @@ def clamp_vehicle_setpoint(
         nonlocal v, a
         v, a = _without_outward(v, direction), _without_outward(a, direction)
 
-    # Min distance first, then the fence and altitude: those must win if they conflict.
-    for t in targets_ned_m:
-        t = np.asarray(t, dtype=float)
-        if not _finite(t):
-            continue
-        d = p - t
-        n = float(np.linalg.norm(d))
-        if n < limits.min_target_distance_m:
-            direction = d / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
-            p = t + direction * limits.min_target_distance_m
+    # The keep-outs first (the planner's own family: the people at the minimum target
+    # distance), then the fence and altitude: those must win if they conflict.
+    for sphere in People.spheres(limits, targets_ned_m):
+        pushed = sphere.push_out(p)
+        if pushed is not None:
+            p, direction = pushed
             stop_along(-direction)
-            reasons.append("min_target_distance")
+            reasons.append(sphere.reason)
     horizontal = p[0:2] - home[0:2]
     r = float(np.linalg.norm(horizontal))
     if r > limits.geofence_radius_m:

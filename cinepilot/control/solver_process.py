@@ -37,11 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from cinepilot.control.fallback import continue_plan, hold_plan
+from cinepilot.control.fallback import fallback_plan
 from cinepilot.control.plan import FailureReason, Plan, SolveFailure
 from cinepilot.control.references import HorizonReference
 from cinepilot.control.settings import MpcSettings
-from cinepilot.core import model
 from cinepilot.core.camera import CameraModel
 from cinepilot.core.geometry import FloatArray
 
@@ -413,19 +412,8 @@ class SolverProcess:
         self, state: FloatArray, now_s: float, previous: Plan | None, message: str
     ) -> SolveFailure:
         s = self.settings
-        a_max = s.safety.plan_acceleration_box_m_s2
-        x = np.asarray(state, dtype=float).reshape(-1)
-        if previous is not None and now_s < previous.end_s:
-            fallback = continue_plan(previous, now_s, s.horizon, a_max)
-        elif x.shape == (model.NX,) and np.all(np.isfinite(x)):
-            fallback = hold_plan(x, now_s, s.dt_s, s.horizon, a_max)
-        elif previous is not None:
-            fallback = hold_plan(previous.states[-1], now_s, s.dt_s, s.horizon, a_max)
-        else:
-            # No state and no plan: a zero plan is the only finite answer (as CineMpc).
-            zeros = np.zeros((s.horizon + 1, model.NX))
-            zeros[:, model.ROT] = np.eye(3).reshape(9)
-            fallback = Plan(now_s, s.dt_s, zeros, np.zeros((s.horizon, model.NU)), kind="hold")
+        box = s.safety.plan_acceleration_box_m_s2
+        fallback = fallback_plan(state, now_s, previous, s.dt_s, s.horizon, box)
         return SolveFailure(FailureReason.SOLVER_ERROR, message, fallback)
 
 

@@ -71,3 +71,18 @@ def sum_squares(a: Any) -> Scalar:
     if is_symbolic(a):
         return ca.sumsqr(a)
     return float(np.sum(np.square(a)))
+
+
+def if_else(condition: Any, if_true: Scalar, if_false: Scalar) -> Scalar:
+    """``if_true`` where ``condition`` holds, else ``if_false`` (both evaluated)."""
+    if is_symbolic(condition, if_true, if_false):
+        return ca.if_else(condition, if_true, if_false)
+    return np.where(condition, if_true, if_false)
+
+
+def fmin(a: Scalar, b: Scalar) -> Scalar:
+    return ca.fmin(a, b) if is_symbolic(a, b) else np.minimum(a, b)
+
+
+def fmax(a: Scalar, b: Scalar) -> Scalar:
+    return ca.fmax(a, b) if is_symbolic(a, b) else np.maximum(a, b)

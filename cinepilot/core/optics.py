@@ -36,6 +36,13 @@ def _check_positive(**values: float) -> None:
             raise OpticsError(f"{name} must be a finite number > 0, got {value!r}")
 
 
+def _check_lens(focal_length_mm: float, f_number: float, focus_distance_m: float, coc_mm: float
+                ) -> None:  # fmt: skip
+    """Every lens quantity a finite number > 0 (OpticsError naming the first that is not)."""
+    _check_positive(focal_length_mm=focal_length_mm, f_number=f_number,
+                    focus_distance_m=focus_distance_m, coc_mm=coc_mm)  # fmt: skip
+
+
 def hyperfocal_m(focal_length_mm: Any, f_number: Any, coc_mm: Any = DEFAULT_COC_MM) -> Any:
     """Hyperfocal distance H = f^2 / (A c) + f, metres."""
     return (focal_length_mm**2 / (f_number * coc_mm) + focal_length_mm) / MM_PER_M
@@ -66,12 +73,7 @@ def far_limit_m(
     focal_length_mm: float, f_number: float, focus_distance_m: float, coc_mm: float = DEFAULT_COC_MM
 ) -> float:
     """Far limit Df, metres; ``math.inf`` when focused at or beyond the hyperfocal distance."""
-    _check_positive(
-        focal_length_mm=focal_length_mm,
-        f_number=f_number,
-        focus_distance_m=focus_distance_m,
-        coc_mm=coc_mm,
-    )
+    _check_lens(focal_length_mm, f_number, focus_distance_m, coc_mm)
     inv = float(inverse_far_limit_per_m(focal_length_mm, f_number, focus_distance_m, coc_mm))
     # 1e-12 1/m is a far limit a billion kilometres away: infinity for any camera.
     return math.inf if inv <= 1e-12 else 1.0 / inv
@@ -94,12 +96,7 @@ def depth_of_field(
     focal_length_mm: float, f_number: float, focus_distance_m: float, coc_mm: float = DEFAULT_COC_MM
 ) -> DepthOfField:
     """Hyperfocal distance and near/far limits for a lens focused at ``focus_distance_m``."""
-    _check_positive(
-        focal_length_mm=focal_length_mm,
-        f_number=f_number,
-        focus_distance_m=focus_distance_m,
-        coc_mm=coc_mm,
-    )
+    _check_lens(focal_length_mm, f_number, focus_distance_m, coc_mm)
     if focus_distance_m * MM_PER_M <= focal_length_mm:
         raise OpticsError(
             f"focus distance {focus_distance_m} m must exceed the focal length "

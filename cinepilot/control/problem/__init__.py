@@ -1,0 +1,1 @@
+"""The MPC problem declared once: its declarations, their definition and transcription."""
