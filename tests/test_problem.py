@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 
 from cinepilot.control import fallback
+from cinepilot.control.commands import VehicleSetpoint
 from cinepilot.control.mpc import CineMpc
 from cinepilot.control.plan import Plan
 from cinepilot.control.problem.declare import FillContext
-from cinepilot.control.problem.keepouts import KeepOut, People, Sphere, kinds
+from cinepilot.control.problem.keepouts import KeepOut, People, Sphere, kinds, spheres_now
 from cinepilot.control.problem.terms import reference_velocities
 from cinepilot.control.problem.transcription import input_slice, state_slice
+from cinepilot.control.safety import clamp_vehicle_setpoint
 from cinepilot.control.settings import MpcSettings
 from cinepilot.core import costs, model
 from cinepilot.core.camera import CameraModel
@@ -153,7 +155,7 @@ def test_a_new_kind_of_keep_out_is_one_declaration(monkeypatch):
     monkeypatch.setattr(KeepOut, "_kinds", dict(KeepOut._kinds))
     settings = replace(SETTINGS, mode="full")
     x, ref = _problem(settings)
-    free = CineMpc(settings, CAMERA).solve(x, ref, 0.0)
+    free = CineMpc(settings, CAMERA).solve(x, ref, 0.0, time_budget_s=30.0)
     assert isinstance(free, Plan)
     centre = free.states[-1][model.P].copy()
     radius = 1.0
@@ -178,7 +180,7 @@ def test_a_new_kind_of_keep_out_is_one_declaration(monkeypatch):
     assert Tree in kinds()
     mpc = CineMpc(settings, CAMERA)
     assert mpc.transcription.row_kinds[1].count("keepout.tree") == 1
-    plan = mpc.solve(x, ref, 0.0)
+    plan = mpc.solve(x, ref, 0.0, time_budget_s=30.0)
     assert isinstance(plan, Plan)
     gaps = np.linalg.norm(plan.states[1:, model.P] - centre, axis=1)
     assert np.all(gaps >= radius - 1e-3)
@@ -191,3 +193,10 @@ def test_a_new_kind_of_keep_out_is_one_declaration(monkeypatch):
     rows = [i for i, kind in enumerate(k for ks in mpc.transcription.row_kinds for k in ks)
             if kind == "keepout.tree"]  # fmt: skip
     assert lbg[rows[0]] < radius**2 and lbg[rows[-1]] == pytest.approx(radius**2)
+    # The independent clamp takes the new kind's spheres from the same family.
+    assert [s.reason for s in spheres_now(settings.safety, {})] == ["tree"]
+    zero = np.zeros(3)
+    sp = VehicleSetpoint(0.0, inside[model.P], zero, zero, yaw_rad=0.0)
+    clamped, reasons = clamp_vehicle_setpoint(sp, settings.safety, np.zeros(3))
+    assert clamped is not None and "tree" in reasons
+    assert np.linalg.norm(clamped.position_ned_m - centre) == pytest.approx(radius)

@@ -41,10 +41,15 @@ import casadi as ca
 #: arithmetic, little for -O2 to add) and runs as fast within the noise.
 DEFAULT_FLAGS: tuple[str, ...] = ("-O1", "-pipe")
 
-#: Modules whose source writes the NLP's expressions: an edit to any invalidates the cache.
+#: Modules whose source writes the NLP's expressions (glob patterns below cinepilot/: a new
+#: declaration in the problem package counts without a line here): an edit to any
+#: invalidates the cache.
 EXPRESSION_MODULES: tuple[str, ...] = (
+    "control/problem/**/*.py",
+    "control/fallback.py",
     "control/mpc.py",
     "control/rti.py",
+    "control/solvers.py",
     "core/model.py",
     "core/costs.py",
     "core/camera.py",
@@ -118,9 +123,10 @@ def source_digest() -> str:
     """Digest of the modules that write the expressions (:data:`EXPRESSION_MODULES`)."""
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for rel in EXPRESSION_MODULES:
-        h.update(rel.encode())
-        h.update((root / rel).read_bytes())
+    for pattern in EXPRESSION_MODULES:
+        for path in sorted(root.glob(pattern)):
+            h.update(path.relative_to(root).as_posix().encode())
+            h.update(path.read_bytes())
     return h.hexdigest()
 
 

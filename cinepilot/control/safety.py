@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from cinepilot.control.commands import GimbalCommand, LensSetpoint, VehicleSetpoint
-from cinepilot.control.problem.keepouts.people import People
+from cinepilot.control.problem.keepouts import People, spheres_now
 from cinepilot.control.settings import LensLimits, SafetyLimits
 from cinepilot.core.geometry import FloatArray
 
@@ -88,7 +88,7 @@ def clamp_vehicle_setpoint(
 
     # The keep-outs first (the planner's own family: the people at the minimum target
     # distance), then the fence and altitude: those must win if they conflict.
-    for sphere in People.spheres(limits, targets_ned_m):
+    for sphere in spheres_now(limits, {People.name: targets_ned_m}):
         pushed = sphere.push_out(p)
         if pushed is not None:
             p, direction = pushed
