@@ -17,7 +17,7 @@ RTI's Hessian, so the two cannot drift apart.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -44,10 +44,18 @@ class FillContext:
     reference: HorizonReference
     home_ned_m: FloatArray
     settings: MpcSettings
+    _memo: dict[object, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def horizon(self) -> int:
         return self.settings.horizon
+
+    def once(self, key: object, compute: Callable[[], Any]) -> Any:
+        """``compute()``, evaluated once per tick for ``key`` (a block's filler and its
+        declaration's relaxation read the same numbers)."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
 
 
 #: Fills a block for every stage k = 1..N: an array (N, slots, size) or (N, slots * size).
@@ -65,7 +73,8 @@ class Block:
 
 class Stage:
     """One stage's symbols as a declaration sees them: x_k (state declarations) or u_k
-    (input declarations, None at k = N), home and the stage's parameter blocks by name."""
+    (input declarations, None at k = N), home and the stage's parameter blocks by name
+    (per stage k = 1..N: an input declaration at k = 0 sees none)."""
 
     def __init__(self, x: Any, u: Any, home: Any, blocks: dict[str, Any], sizes: dict[str, int]
                  ) -> None:  # fmt: skip

@@ -43,10 +43,14 @@ SPEED_RECOVERY_MARGIN_FRACTION = 1.0 / 3.0
 def escape_m(ctx: FillContext) -> FloatArray:
     """How far full acceleration can move the vehicle off its coasting path by step k
     (k = 1..N), metres, less the recovery margin."""
-    s = ctx.settings
-    t = s.dt_s * np.arange(1, ctx.horizon + 1)
-    a = s.safety.plan_acceleration_box_m_s2[0]
-    return np.asarray(0.5 * a * t * t - RECOVERY_MARGIN_M, dtype=float)
+
+    def compute() -> FloatArray:
+        s = ctx.settings
+        t = s.dt_s * np.arange(1, ctx.horizon + 1)
+        a = s.safety.plan_acceleration_box_m_s2[0]
+        return np.asarray(0.5 * a * t * t - RECOVERY_MARGIN_M, dtype=float)
+
+    return ctx.once("escape_m", compute)
 
 
 class Speed(Constraint):

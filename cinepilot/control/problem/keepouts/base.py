@@ -91,8 +91,11 @@ class KeepOut(Constraint):
     def blocks(self) -> tuple[Block, ...]:
         return (Block(self.kind, 3, self._fill, self.slots),)
 
+    def _centres(self, ctx: FillContext) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        return ctx.once((self.kind, "centres"), lambda: self.centres(ctx))
+
     def _fill(self, ctx: FillContext) -> FloatArray:
-        centres, used = self.centres(ctx)
+        centres, used = self._centres(ctx)
         return np.where(used[:, :, None], centres, ctx.x0[model.P] + UNUSED_OFFSET_M)
 
     def rows(self, stage: Stage) -> Any:
@@ -106,7 +109,7 @@ class KeepOut(Constraint):
         """Per stage and slot: the radius squared, or the farthest the vehicle can get
         from the centre by step k where that is less (a person who walked into the
         margin); no bound on an unused slot."""
-        centres, used = self.centres(ctx)
+        centres, used = self._centres(ctx)
         x0, r = ctx.x0, self.radius_m
         coast = x0[model.P] + np.outer(ctx.settings.dt_s * np.arange(1, ctx.horizon + 1),
                                        x0[model.V])  # fmt: skip
