@@ -153,7 +153,7 @@ class MpcSettings:
     #: on the bench its tail is ten times shorter (N = 5 p99 7.4 ms against 75 ms).
     mode: SolveMode = "rti"
     #: Solver iterations per tick in the "rti" mode; where the last one does not meet
-    #: every constraint, up to ``mpc.RTI_MAX_STEPS_FACTOR`` times as many, until one does (a
+    #: every constraint, up to ``policy.RTI_MAX_STEPS_FACTOR`` times as many, until one does (a
     #: cold start, the engagement, iterates from a zero-input rollout of the state); the
     #: full solve runs only when none does. 2: on the whole script (offline loop, sim.toml,
     #: seed 0) image error 4.0/11.1/21.8 px (seq. 2/3/5) against 4.2/11.4/20.8 with 3;
