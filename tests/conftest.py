@@ -69,9 +69,9 @@ _LAYER_MODULES = {
     "integration": """
     test_closed_loop test_console_api test_console_listen test_console_secure
     test_daemon_bus test_daemon_faults test_daemon_targets test_foxglove test_link_backend
-    test_mpc test_offline_loop test_readiness test_recorder test_sdnotify test_signing_e2e
-    test_sitl_firmware_ports test_sitl_mavsdk test_sitl_vehicle test_solver_code
-    test_solver_process test_systemd_unit test_terminal test_vehicle_link
+    test_mpc test_offline_loop test_problem test_readiness test_recorder test_sdnotify
+    test_signing_e2e test_sitl_firmware_ports test_sitl_mavsdk test_sitl_vehicle
+    test_solver_code test_solver_process test_systemd_unit test_terminal test_vehicle_link
     test_vehicle_link_mavsdk test_zenoh_nodes test_zenoh_security
     """,
     "system": """
