@@ -141,13 +141,27 @@ def target_points_ned(
         if isinstance(pos, PositionNed):
             points[name] = np.array(pos.as_array(), dtype=float) + shift
     if geometry is not None:
-        turn = heading_rotation(heading if heading is not None else 0.0)
-        for name in geometry.point_names():
-            if name not in points:
-                points[name] = np.asarray(
-                    body_to_world(turn, origin, geometry.offset_frd_m(name)), dtype=float
-                )
+        add_geometry_points(points, geometry, origin, heading)
     return origin, heading, points
+
+
+def add_geometry_points(
+    points: dict[str, FloatArray],
+    geometry: TargetGeometry,
+    origin_ned_m: FloatArray,
+    heading_rad: float | None,
+) -> None:
+    """Fill in, in place, the body points of ``geometry`` that ``points`` lacks.
+
+    Each is the config's body offset turned by the heading (0 where none is known) and
+    placed at the origin; points the track carried itself are kept, as they were measured.
+    """
+    turn = heading_rotation(heading_rad if heading_rad is not None else 0.0)
+    for name in geometry.point_names():
+        if name not in points:
+            points[name] = np.asarray(
+                body_to_world(turn, origin_ned_m, geometry.offset_frd_m(name)), dtype=float
+            )
 
 
 @dataclass(frozen=True)

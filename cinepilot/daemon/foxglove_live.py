@@ -23,9 +23,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cinepilot.config.ground import parse_listen
-from cinepilot.console.view import CameraPose, TargetNow
+from cinepilot.console.view import CameraPose, TargetNow, add_geometry_points
 from cinepilot.core import model
-from cinepilot.core.geometry import body_to_world, camera_rpy, heading_rotation
+from cinepilot.core.geometry import camera_rpy
 from cinepilot.recorder import channels as ch
 from cinepilot.recorder import foxglove as fx
 
@@ -218,12 +218,7 @@ class FoxgloveOutput:
             points = {n: np.asarray(v[0], dtype=float) for n, v in pred.body_points_ned_m.items()}
             geometry = geometries.get(tid)
             if geometry is not None:
-                turn = heading_rotation(heading if heading_v is not None else 0.0)
-                for name in geometry.point_names():
-                    if name not in points:
-                        points[name] = np.asarray(
-                            body_to_world(turn, origin, geometry.offset_frd_m(name)), dtype=float
-                        )
+                add_geometry_points(points, geometry, origin, heading_v)
             targets.append(TargetNow(tid, origin, heading_v, points, float(pred.age_s)))
         safety = d.settings.safety
         return fx.SceneInputs(
