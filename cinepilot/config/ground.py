@@ -55,6 +55,17 @@ def _check_listen(v: str) -> str:
     return v
 
 
+def _resolve_named_file(v: Path | None, info: ValidationInfo) -> Path | None:
+    """A file field resolved against the config's folder; an error names it by its key."""
+    return resolve_file(v, info, str(info.field_name).replace("_", " "))
+
+
+def _check_tls_pair(certificate: Path | None, private_key: Path | None) -> None:
+    """A certificate without its key (or the reverse) cannot serve TLS: both or neither."""
+    if (certificate is None) != (private_key is None):
+        raise ValueError("give both tls_certificate and tls_private_key, or neither")
+
+
 class ConsoleConfig(Section):
     """``cinepilot console``: where it serves and how a network listener is secured."""
 
@@ -79,12 +90,11 @@ class ConsoleConfig(Section):
     @field_validator("tls_certificate", "tls_private_key", "credentials_file", "zenoh_config_file")
     @classmethod
     def _files(cls, v: Path | None, info: ValidationInfo) -> Path | None:
-        return resolve_file(v, info, str(info.field_name).replace("_", " "))
+        return _resolve_named_file(v, info)
 
     @model_validator(mode="after")
     def _tls_pair(self) -> ConsoleConfig:
-        if (self.tls_certificate is None) != (self.tls_private_key is None):
-            raise ValueError("give both tls_certificate and tls_private_key, or neither")
+        _check_tls_pair(self.tls_certificate, self.tls_private_key)
         return self
 
     @property
@@ -118,12 +128,11 @@ class FoxgloveConfig(Section):
     @field_validator("tls_certificate", "tls_private_key")
     @classmethod
     def _files(cls, v: Path | None, info: ValidationInfo) -> Path | None:
-        return resolve_file(v, info, str(info.field_name).replace("_", " "))
+        return _resolve_named_file(v, info)
 
     @model_validator(mode="after")
     def _network_needs_tls(self) -> FoxgloveConfig:
-        if (self.tls_certificate is None) != (self.tls_private_key is None):
-            raise ValueError("give both tls_certificate and tls_private_key, or neither")
+        _check_tls_pair(self.tls_certificate, self.tls_private_key)
         if self.listen is not None and self.tls_certificate is None:
             host, _ = parse_listen(self.listen)
             if not is_loopback(host):
