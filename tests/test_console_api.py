@@ -19,9 +19,9 @@ import pytest
 from cinepilot.adapters.zenoh_session import free_tcp_port
 from cinepilot.config.loader import parse_config
 from cinepilot.console.link import GroundLink
-from cinepilot.console.server import ConsoleServer
 from cinepilot.messages.shots import SHOT_VERDICT_SCHEMA, encode_shot_message
 from sitl.system import flying_system, sim_config_text
+from tests.console_serving import serving_console
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -64,19 +64,12 @@ def test_api_verdicts_and_command_line_tools_against_the_running_system(tmp_path
     async def scenario() -> None:
         async with flying_system(tmp_path) as system:
             config = parse_config(ground_config_text(system))
-            link = GroundLink(config)
-            server = ConsoleServer(config, link, "127.0.0.1", free_tcp_port())
-            await link.start()
-            await server.start()
-            base = server.url.rstrip("/")
-            try:
+            async with serving_console(config) as (server, link):
+                base = server.url.rstrip("/")
                 async with aiohttp.ClientSession() as http:
                     await api_checks(system, link, http, base)
                 await daemon_verdict_on_the_wire(system, link)
                 await command_line_checks(system, tmp_path)
-            finally:
-                await server.close()
-                await link.close()
 
     run(scenario())
 
@@ -236,23 +229,15 @@ def test_api_answers_503_until_a_status_arrived(tmp_path: Path) -> None:
     async def scenario() -> None:
         # Nobody listens on this port: the client session opens and retries.
         config = parse_config(sim_config_text(14550, free_tcp_port()))
-        link = GroundLink(config)
-        server = ConsoleServer(config, link, "127.0.0.1", free_tcp_port())
-        await link.start()
-        await server.start()
-        try:
-            async with aiohttp.ClientSession() as http:
-                for path in ("/api/status", "/api/plan"):
-                    async with http.get(server.url.rstrip("/") + path) as r:
-                        assert r.status == 503
-                async with http.get(server.url) as r:
-                    assert r.status == 200 and "cinepilot console" in await r.text()
-                async with http.post(server.url + "api/shot", json=GOOD_SHOT) as r:
-                    body = await r.json()
-                # Valid, but there is no daemon to answer: said so, not accepted.
-                assert body["accepted"] is False and body["source"] in ("timeout", "link")
-        finally:
-            await server.close()
-            await link.close()
+        async with serving_console(config) as (server, _), aiohttp.ClientSession() as http:
+            for path in ("/api/status", "/api/plan"):
+                async with http.get(server.url.rstrip("/") + path) as r:
+                    assert r.status == 503
+            async with http.get(server.url) as r:
+                assert r.status == 200 and "cinepilot console" in await r.text()
+            async with http.post(server.url + "api/shot", json=GOOD_SHOT) as r:
+                body = await r.json()
+            # Valid, but there is no daemon to answer: said so, not accepted.
+            assert body["accepted"] is False and body["source"] in ("timeout", "link")
 
     run(scenario())

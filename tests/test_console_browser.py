@@ -17,11 +17,9 @@ from typing import Any
 
 import pytest
 
-from cinepilot.adapters.zenoh_session import free_tcp_port
 from cinepilot.config.loader import parse_config
-from cinepilot.console.link import GroundLink
-from cinepilot.console.server import ConsoleServer
 from sitl.system import flying_system, sim_config_text
+from tests.console_serving import serving_console
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -41,22 +39,17 @@ def test_page_shows_the_flight_and_sends_shots(tmp_path: Path) -> None:
         async with flying_system(tmp_path) as system:
             port = int(system.daemon.config.zenoh.listen[0].rsplit(":", 1)[1])
             config = parse_config(sim_config_text(14550, port))
-            link = GroundLink(config)
-            server = ConsoleServer(config, link, "127.0.0.1", free_tcp_port())
-            await link.start()
-            await server.start()
-            try:
-                async with playwright_api.async_playwright() as p:
-                    browser = await p.chromium.launch(
-                        executable_path=CHROMIUM, args=["--no-sandbox"], headless=True
-                    )
-                    try:
-                        await drive(system, browser, server.url, tmp_path)
-                    finally:
-                        await browser.close()
-            finally:
-                await server.close()
-                await link.close()
+            async with (
+                serving_console(config) as (server, _),
+                playwright_api.async_playwright() as p,
+            ):
+                browser = await p.chromium.launch(
+                    executable_path=CHROMIUM, args=["--no-sandbox"], headless=True
+                )
+                try:
+                    await drive(system, browser, server.url, tmp_path)
+                finally:
+                    await browser.close()
 
     asyncio.run(scenario())
 

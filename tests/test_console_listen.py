@@ -27,6 +27,7 @@ from cinepilot.config.loader import parse_config
 from cinepilot.console.link import GroundLink
 from cinepilot.console.server import ConsoleError, ConsoleServer
 from sitl.system import sim_config_text
+from tests.console_serving import serving_console
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -55,12 +56,8 @@ def test_default_listen_address_is_loopback_8765() -> None:
 def test_binds_only_the_given_address(tmp_path: Path) -> None:
     async def scenario() -> None:
         config = parse_config(config_text())
-        link = GroundLink(config)
         port = free_tcp_port()
-        server = ConsoleServer(config, link, "127.0.0.1", port)
-        await link.start()
-        await server.start()
-        try:
+        async with serving_console(config, port) as (server, _):
             async with aiohttp.ClientSession() as http, http.get(server.url) as r:
                 assert r.status == 200
             # Another loopback address reaches the same interface: nothing listens there.
@@ -73,9 +70,6 @@ def test_binds_only_the_given_address(tmp_path: Path) -> None:
                 async with http.post(f"{server.url}api/shot", json={},
                                      headers={"Origin": "http://evil.example"}) as r:  # fmt: skip
                     assert r.status == 403
-        finally:
-            await server.close()
-            await link.close()
 
     asyncio.run(scenario())
 
@@ -127,15 +121,11 @@ def test_secured_console_serves_https_with_basic_auth(tmp_path: Path) -> None:
     ConsoleServer(config, GroundLink(config), "0.0.0.0", free_tcp_port())
 
     async def scenario() -> None:
-        link = GroundLink(config)
-        server = ConsoleServer(config, link, "127.0.0.1", free_tcp_port())
-        await link.start()
-        await server.start()
-        assert server.url.startswith("https://127.0.0.1:")
-        ctx = ssl.create_default_context(cafile=str(cert))
-        good = base64.b64encode(b"director:take-two").decode()
-        bad = base64.b64encode(b"director:wrong").decode()
-        try:
+        async with serving_console(config) as (server, _):
+            assert server.url.startswith("https://127.0.0.1:")
+            ctx = ssl.create_default_context(cafile=str(cert))
+            good = base64.b64encode(b"director:take-two").decode()
+            bad = base64.b64encode(b"director:wrong").decode()
             async with aiohttp.ClientSession() as http:
                 async with http.get(server.url, ssl=ctx) as r:
                     assert r.status == 401 and "Basic" in r.headers["WWW-Authenticate"]
@@ -149,9 +139,6 @@ def test_secured_console_serves_https_with_basic_auth(tmp_path: Path) -> None:
             with pytest.raises(aiohttp.ClientError):
                 async with aiohttp.ClientSession() as http:
                     await http.get(server.url.replace("https", "http"))
-        finally:
-            await server.close()
-            await link.close()
 
     asyncio.run(scenario())
 
