@@ -29,14 +29,24 @@ class ReceivedCommand:
 
 @dataclass(frozen=True)
 class Counters:
+    """What the mock received and sent since it started; each count only grows."""
+
     setpoints: int = 0
+    """SET_POSITION_TARGET_LOCAL_NED to the autopilot, in the local NED frame, all finite."""
     setpoints_rejected: int = 0
+    """Setpoints dropped: another coordinate frame or a non-finite field."""
     gimbal_commands: int = 0
+    """Gimbal manager commands and messages applied (configure, pitch/yaw, attitude)."""
     gimbal_commands_ignored: int = 0
+    """Gimbal requests dropped: sender not in control, or the profile refuses the request."""
     camera_commands: int = 0
+    """MAV_CMD_SET_CAMERA_ZOOM / _FOCUS received, counted before their values are checked."""
     commands: int = 0
+    """Every COMMAND_LONG and COMMAND_INT received, whatever its id and result."""
     malformed: int = 0
+    """Messages whose fields no handler could take (NaN where an id belongs): dropped."""
     heartbeats_sent: int = 0
+    """HEARTBEATs sent: three each beat (autopilot, gimbal, camera); none while dropped."""
 
 
 @dataclass(frozen=True)
