@@ -96,6 +96,14 @@ def test_encode_refuses_non_finite() -> None:
     assert strict_json.encode({"x": 1.5}) == b'{"x":1.5}'
 
 
+def test_finite_or_null_nulls_every_non_finite_float_and_keys_become_strings() -> None:
+    tree = {"a": float("nan"), 2: [1.5, float("inf"), (float("-inf"), "s")], "n": None, "b": True}
+    clean = strict_json.finite_or_null(tree)
+    assert clean == {"a": None, "2": [1.5, None, [None, "s"]], "n": None, "b": True}
+    # What it returns is what a strict decoder takes back unchanged.
+    assert strict_json.decode(json.dumps(clean, allow_nan=False), 1000) == clean
+
+
 @pytest.mark.parametrize(
     ("payload", "reason"),
     [

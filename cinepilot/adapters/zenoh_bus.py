@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ from cinepilot.adapters.zenoh_session import (
 from cinepilot.messages.lens import LensCommand, encode
 from cinepilot.messages.plan import PLAN_SCHEMA
 from cinepilot.messages.status import STATUS_SCHEMA
+from cinepilot.messages.strict_json import finite_or_null
 
 
 class BusError(RuntimeError):
@@ -62,17 +62,6 @@ def session_config(
     config.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
     config.insert_json5("scouting/gossip/enabled", "false")
     return config
-
-
-def _finite_json(value: Any) -> Any:
-    """Replace non-finite floats by None: NaN is not JSON."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): _finite_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite_json(v) for v in value]
-    return value
 
 
 class ZenohBus:
@@ -131,15 +120,15 @@ class ZenohBus:
 
     def publish_status(self, status: Mapping[str, Any]) -> None:
         body = {"schema": STATUS_SCHEMA, **status}
-        self._put("status", json.dumps(_finite_json(body)).encode())
+        self._put("status", json.dumps(finite_or_null(body)).encode())
 
     def publish_plan(self, plan: Mapping[str, Any]) -> None:
         body = {"schema": PLAN_SCHEMA, **plan}
-        self._put("plan", json.dumps(_finite_json(body)).encode())
+        self._put("plan", json.dumps(finite_or_null(body)).encode())
 
     def publish_shot_verdict(self, verdict: Mapping[str, Any]) -> None:
         """A :func:`~cinepilot.messages.shots.shot_verdict_body` on ``<prefix>/shot/verdict``."""
-        self._put("shot_verdict", json.dumps(_finite_json(verdict)).encode())
+        self._put("shot_verdict", json.dumps(finite_or_null(verdict)).encode())
 
     def _put(self, name: str, payload: bytes) -> None:
         pub = self._publishers.get(name)

@@ -27,7 +27,6 @@ import base64
 import contextlib
 import hmac
 import json
-import math
 import ssl
 import stat
 import time
@@ -50,6 +49,7 @@ from cinepilot.console.view import (
     target_points_ned,
     timeline_view,
 )
+from cinepilot.messages.strict_json import finite_or_null
 from cinepilot.shots.presets import PRESETS
 
 _STATIC = ("index.html", "console.js", "console.css")
@@ -363,7 +363,7 @@ class ConsoleServer:
             self._camera, link.script, script_time, pose, targets, self.config.camera.coc_mm
         )
         frame["seq"] = self._seq
-        return _clean({
+        return finite_or_null({
             "seq": self._seq,
             "connected": status is not None and age is not None and age < 3.0,
             "status_age_s": age,
@@ -389,17 +389,6 @@ def _strict_loads(text: str) -> Any:
         raise ValueError(f"{name} is not JSON")
 
     return json.loads(text, parse_constant=refuse)
-
-
-def _clean(value: Any) -> Any:
-    """Non-finite floats become None: the page gets strict JSON."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
 
 
 __all__ = ["ConsoleError", "ConsoleServer", "check_listen", "read_credentials", "ssl_context"]

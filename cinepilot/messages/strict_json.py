@@ -1,4 +1,5 @@
-"""Strict JSON decoding and the envelope check shared by every input schema.
+"""Strict JSON decoding and the envelope check shared by every input schema, and the
+encoders of what we publish.
 
 Stricter than ``json.loads``: bounded size, UTF-8 only, no NaN/Infinity literals, no
 duplicate keys, bounded nesting, and numbers that are real finite numbers (a JSON ``true``
@@ -91,6 +92,22 @@ def number(value: Any, name: str) -> float:
 def encode(body: Mapping[str, Any]) -> bytes:
     """Compact UTF-8 JSON of a message's object; non-finite numbers are a bug, not data."""
     return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+
+
+def finite_or_null(value: Any) -> Any:
+    """A JSON tree with every non-finite float replaced by None and every key a str.
+
+    For what we publish ourselves (status, plan, verdicts, the console's view): a target
+    not yet seen or a failed solve's cost is NaN there, which JSON cannot carry, and
+    ``null`` is what a reader of a strict JSON decoder (a browser, :func:`decode`) takes.
+    """
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {str(k): finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_null(v) for v in value]
+    return value
 
 
 def _reject_constant(name: str) -> Any:
