@@ -25,11 +25,12 @@ from cinepilot.config.shipped import shipped_config_path
 from cinepilot.core.geodesy import GeodeticPosition, LocalTangentPlane
 from cinepilot.daemon.engagement import Engagement
 from cinepilot.daemon.service import Daemon, DaemonOptions
-from cinepilot.messages.targets import SCHEMA_ID, PositionNed, TargetTrack
+from cinepilot.messages.targets import PositionNed, TargetTrack
 from sitl import system as sitl_system
 from sitl.scene import Scene
 from sitl.system import flying_system
 from sitl.vehicle import ORIGIN_ALT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG
+from tests.track_messages import track_object
 
 SIM_CONFIG = load_config(shipped_config_path("sim"))
 PREFIX = SIM_CONFIG.key_prefix()
@@ -54,8 +55,7 @@ class _ClockedDaemon(Daemon):
 
 
 def _track(target_id: str, stamp_s: float) -> bytes:
-    return json.dumps({"schema": SCHEMA_ID, "id": target_id, "stamp_s": stamp_s,
-                       "frame": "ned", "position": [10.0, 5.0, 0.0]}).encode()  # fmt: skip
+    return json.dumps(track_object(target_id, stamp_s, "ned", [10.0, 5.0, 0.0])).encode()
 
 
 def test_new_ids_over_a_long_flight_are_never_refused(tmp_path: Path) -> None:

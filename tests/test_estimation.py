@@ -24,7 +24,8 @@ from cinepilot.estimation.localise import localise_track
 from cinepilot.estimation.settings import TrackerSettings, TrackerSettingsError
 from cinepilot.estimation.tracker import Outcome, TargetTracker, UnknownTargetError
 from cinepilot.messages.errors import MessageError, Reason
-from cinepilot.messages.targets import SCHEMA_ID, PositionNed, TargetTrack, encode_track
+from cinepilot.messages.targets import PositionNed, TargetTrack, encode_track
+from tests.track_messages import track_object
 
 SIGMA_M = 0.04
 SIGMA_RAD = 0.01
@@ -309,13 +310,7 @@ def test_a_lasting_heading_flip_across_pi_is_reacquired() -> None:
 
 
 def message(t: float, **overrides: Any) -> dict[str, Any]:
-    msg: dict[str, Any] = {
-        "schema": SCHEMA_ID,
-        "id": "man",
-        "stamp_s": t,
-        "frame": "ned",
-        "position": [float(v) for v in straight_walk(t).position_ned_m],
-    }
+    msg = track_object("man", t, "ned", [float(v) for v in straight_walk(t).position_ned_m])
     msg.update(overrides)
     return msg
 

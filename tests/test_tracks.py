@@ -18,43 +18,41 @@ from cinepilot.estimation.localise import localise_track
 from cinepilot.estimation.settings import TrackerSettings
 from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.targets import (
-    SCHEMA_ID,
     PositionNed,
     TargetTrack,
     encode_track,
     parse_track,
     track_to_dict,
 )
+from tests.track_messages import track_object
 
 SETTINGS = TrackerSettings()
 ORIGIN = GeodeticPosition(47.3977, 8.5456, 488.0)
 
 
 def ned_message(**overrides: Any) -> dict[str, Any]:
-    msg: dict[str, Any] = {
-        "schema": SCHEMA_ID,
-        "id": "man",
-        "stamp_s": 12.5,
-        "frame": "ned",
-        "position": [3.0, -4.0, 0.5],
-        "velocity_ned_m_s": [1.4, 0.0, 0.0],
-        "orientation_wxyz": [1.0, 0.0, 0.0, 0.0],
-        "position_covariance_m2": [[0.0016, 0, 0], [0, 0.0016, 0], [0, 0, 0.0025]],
-        "body_points": {"nose": [3.1, -4.0, -1.15]},
-    }
+    msg = track_object(
+        "man",
+        12.5,
+        "ned",
+        [3.0, -4.0, 0.5],
+        velocity_ned_m_s=[1.4, 0.0, 0.0],
+        orientation_wxyz=[1.0, 0.0, 0.0, 0.0],
+        position_covariance_m2=[[0.0016, 0, 0], [0, 0.0016, 0], [0, 0, 0.0025]],
+        body_points={"nose": [3.1, -4.0, -1.15]},
+    )
     msg.update(overrides)
     return msg
 
 
 def wgs84_message(**overrides: Any) -> dict[str, Any]:
-    msg: dict[str, Any] = {
-        "schema": SCHEMA_ID,
-        "id": "woman",
-        "stamp_s": 3,
-        "frame": "wgs84",
-        "position": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 488.0},
-        "heading_rad": 0.5,
-    }
+    msg = track_object(
+        "woman",
+        3,
+        "wgs84",
+        {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 488.0},
+        heading_rad=0.5,
+    )
     msg.update(overrides)
     return msg
 
