@@ -54,13 +54,13 @@ from cinepilot.messages.shots import SHOT_SCHEMA, parse_shot_message
 from cinepilot.messages.targets import (
     MAX_TRACK_BODY_POINTS,
     MIN_QUATERNION_NORM,
-    SCHEMA_ID,
     PositionNed,
     TargetTrack,
     parse_track,
 )
 from cinepilot.shots.script import MAX_WEIGHT
 from tests.json_tree import get_at, json_paths
+from tests.track_messages import track_object
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -90,39 +90,31 @@ def track_message(
     stamp_s: float = NOW_S, target_id: str = "man", north_m: float = 10.0
 ) -> dict[str, Any]:
     """A full, valid ``cinepilot/target/1`` message in the ned frame."""
-    return {
-        "schema": SCHEMA_ID,
-        "id": target_id,
-        "stamp_s": stamp_s,
-        "frame": "ned",
-        "position": [north_m, 5.0, 0.0],
-        "velocity_ned_m_s": [0.5, 0.0, 0.0],
-        "orientation_wxyz": [1.0, 0.0, 0.0, 0.0],
-        "position_covariance_m2": [[0.0016, 0.0, 0.0], [0.0, 0.0016, 0.0], [0.0, 0.0, 0.0025]],
-        "body_points": {"nose": [north_m + 0.1, 5.0, -1.65], "knees": [north_m, 5.0, -0.5]},
-    }
+    return track_object(
+        target_id,
+        stamp_s,
+        "ned",
+        [north_m, 5.0, 0.0],
+        velocity_ned_m_s=[0.5, 0.0, 0.0],
+        orientation_wxyz=[1.0, 0.0, 0.0, 0.0],
+        position_covariance_m2=[[0.0016, 0.0, 0.0], [0.0, 0.0016, 0.0], [0.0, 0.0, 0.0025]],
+        body_points={"nose": [north_m + 0.1, 5.0, -1.65], "knees": [north_m, 5.0, -0.5]},
+    )
 
 
 def wgs84_track_message(stamp_s: float = NOW_S) -> dict[str, Any]:
-    return {
-        "schema": SCHEMA_ID,
-        "id": "woman",
-        "stamp_s": stamp_s,
-        "frame": "wgs84",
-        "position": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 488.0},
-        "heading_rad": 0.5,
-        "body_points": {"nose": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 489.6}},
-    }
+    return track_object(
+        "woman",
+        stamp_s,
+        "wgs84",
+        {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 488.0},
+        heading_rad=0.5,
+        body_points={"nose": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 489.6}},
+    )
 
 
 def minimal_track_message(stamp_s: float = NOW_S) -> dict[str, Any]:
-    return {
-        "schema": SCHEMA_ID,
-        "id": "man",
-        "stamp_s": stamp_s,
-        "frame": "ned",
-        "position": [1, 2, 0],
-    }
+    return track_object("man", stamp_s, "ned", [1, 2, 0])
 
 
 def lens_state_message(stamp_s: float = NOW_S) -> dict[str, Any]:
@@ -136,12 +128,10 @@ def lens_state_message(stamp_s: float = NOW_S) -> dict[str, Any]:
 
 
 def lens_command_message(stamp_s: float = NOW_S) -> dict[str, Any]:
+    """The state's values as the targets (in the same key order), plus feed-forward rates."""
     return {
+        **lens_state_message(stamp_s),
         "schema": LENS_COMMAND_SCHEMA,
-        "stamp_s": stamp_s,
-        "focal_length_mm": 35.0,
-        "focus_distance_m": 5.0,
-        "f_number": 4.0,
         "focal_rate_mm_s": 2.0,
         "focus_rate_m_s": -0.5,
         "f_number_rate_1_s": 0.0,
