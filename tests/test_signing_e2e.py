@@ -7,6 +7,7 @@ import asyncio
 import os
 import subprocess
 import sys
+from contextlib import asynccontextmanager
 
 import pytest
 
@@ -28,7 +29,10 @@ def key_file(tmp_path, key: bytes, mode: int = 0o600):  # type: ignore[no-untype
     return path
 
 
+@asynccontextmanager
 async def _link_against(tmp_path, vehicle_key, link_key, allow_unsigned=False):  # type: ignore[no-untyped-def]
+    """A started mock signing with ``vehicle_key`` and a link with ``link_key`` (None:
+    unsigned) to it; the link is closed and the mock stopped however the test ends."""
     port = free_udp_port()
     vehicle = MockVehicle(VehicleConfig(flavour=Flavour.ARDUPILOT, gcs_port=port,
                                         signing_key=vehicle_key))  # fmt: skip
@@ -43,53 +47,45 @@ async def _link_against(tmp_path, vehicle_key, link_key, allow_unsigned=False): 
     )
     link = open_vehicle_link("pymavlink", settings)
     await link.start()
-    return vehicle, link
+    try:
+        yield vehicle, link
+    finally:
+        await link.close()
+        vehicle.stop()
 
 
 def test_signed_both_ways_with_one_key(tmp_path):
     async def body() -> None:
-        vehicle, link = await _link_against(tmp_path, KEY, KEY)
-        try:
+        async with _link_against(tmp_path, KEY, KEY) as (vehicle, link):
             await link.wait_for(lambda t: t.local_position is not None, 5.0)
             result = await link.set_guided_mode()
             assert result.accepted
             assert vehicle.state.mode == "GUIDED"
             assert vehicle.signature_rejects == 0
-        finally:
-            await link.close()
-            vehicle.stop()
 
     asyncio.run(body())
 
 
 def test_wrong_key_is_ignored_both_ways(tmp_path):
     async def body() -> None:
-        vehicle, link = await _link_against(tmp_path, KEY, OTHER)
-        try:
+        async with _link_against(tmp_path, KEY, OTHER) as (vehicle, link):
             await asyncio.sleep(2.5)
             assert not link.link_alive  # its telemetry fails our signature check
             assert link.telemetry.local_position is None
             assert vehicle.signature_rejects > 0  # and it drops what we sign
             assert vehicle.state.counters.commands == 0
-        finally:
-            await link.close()
-            vehicle.stop()
 
     asyncio.run(body())
 
 
 def test_unsigned_commands_are_dropped_by_a_signing_vehicle(tmp_path):
     async def body() -> None:
-        vehicle, link = await _link_against(tmp_path, KEY, None)
-        try:
+        async with _link_against(tmp_path, KEY, None) as (vehicle, link):
             await asyncio.sleep(2.0)
             with pytest.raises(Exception):  # noqa: B017 - no ack ever comes
                 await link.set_guided_mode()
             assert vehicle.state.mode != "GUIDED"
             assert vehicle.signature_rejects > 0
-        finally:
-            await link.close()
-            vehicle.stop()
 
     asyncio.run(body())
 
