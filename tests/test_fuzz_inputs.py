@@ -21,9 +21,9 @@ import math
 import re
 import sys
 from collections import Counter, deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import pytest
@@ -66,6 +66,8 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
+
+_Parsed = TypeVar("_Parsed")
 
 #: The daemon's (and tracker's) present in these tests, seconds.
 NOW_S = 1000.0
@@ -408,14 +410,23 @@ def must_reject(obj: Any, null_ok: bool = False) -> bool:
     return False
 
 
-def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
+def parse_or_none(kind: str, parse: Callable[[], _Parsed]) -> _Parsed | None:
+    """``parse()``'s message, or None where it refused with a :class:`MessageError` (which
+    must carry a :class:`Reason`); the outcome goes to hypothesis' statistics by ``kind``."""
     try:
-        track = parse_track(payload, expected_id=expected_id)
+        message = parse()
     except MessageError as exc:
         assert isinstance(exc.reason, Reason)
-        event(f"track rejected: {exc.reason.value}")
+        event(f"{kind} rejected: {exc.reason.value}")
+        return None
+    event(f"{kind} accepted")
+    return message
+
+
+def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
+    track = parse_or_none("track", lambda: parse_track(payload, expected_id=expected_id))
+    if track is None:
         return False
-    event("track accepted")
     check_track(track)
     if expected_id is not None:
         assert track.target_id == expected_id
@@ -423,13 +434,10 @@ def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
 
 
 def parse_lens_checked(payload: Any, command: bool = False) -> bool:
-    try:
-        message = parse_lens_command(payload) if command else parse_lens_state(payload)
-    except MessageError as exc:
-        assert isinstance(exc.reason, Reason)
-        event(f"lens rejected: {exc.reason.value}")
+    parse = parse_lens_command if command else parse_lens_state
+    message = parse_or_none("lens", lambda: parse(payload))
+    if message is None:
         return False
-    event("lens accepted")
     check_lens(message)
     return True
 
