@@ -5,6 +5,8 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import pytest
 
@@ -94,6 +96,21 @@ def test_encode_refuses_non_finite() -> None:
     with pytest.raises(ValueError):
         strict_json.encode({"x": float("nan")})
     assert strict_json.encode({"x": 1.5}) == b'{"x":1.5}'
+
+
+def test_coerce_numbers_makes_floats_in_place_and_refuses_what_number_refuses() -> None:
+    @dataclass(frozen=True)
+    class Pair:
+        a: Any
+        b: Any
+
+    pair = Pair(1, 2.5)
+    strict_json.coerce_numbers(pair, ("a",))
+    assert type(pair.a) is float and pair.a == 1.0 and pair.b == 2.5
+    for bad, reason in ((True, Reason.TYPE), (float("nan"), Reason.NON_FINITE)):
+        with pytest.raises(MessageError) as info:
+            strict_json.coerce_numbers(Pair(0.0, bad), ("a", "b"))
+        assert info.value.reason is reason and "b" in str(info.value)
 
 
 def test_finite_or_null_nulls_every_non_finite_float_and_keys_become_strings() -> None:

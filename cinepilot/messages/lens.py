@@ -82,8 +82,7 @@ class LensCommand:
     def __post_init__(self) -> None:
         _check_stamp(self)
         _check_positive(self, _VALUES)
-        for name in _RATES:
-            object.__setattr__(self, name, strict_json.number(getattr(self, name), name))
+        strict_json.coerce_numbers(self, _RATES)
 
 
 LensMessage = LensState | LensCommand

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from cinepilot.messages.errors import MessageError, Reason
@@ -87,6 +87,13 @@ def number(value: Any, name: str) -> float:
     if not math.isfinite(result):
         raise MessageError(Reason.NON_FINITE, f"{name} is {result}")
     return result
+
+
+def coerce_numbers(message: object, names: Iterable[str]) -> None:
+    """Each named field of a frozen dataclass replaced, in place, by :func:`number` of it,
+    so a message built in code holds the same finite floats as one that was parsed."""
+    for name in names:
+        object.__setattr__(message, name, number(getattr(message, name), name))
 
 
 def encode(body: Mapping[str, Any]) -> bytes:

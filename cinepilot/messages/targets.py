@@ -102,8 +102,7 @@ class PositionNed:
     down_m: float
 
     def __post_init__(self) -> None:
-        for name in ("north_m", "east_m", "down_m"):
-            object.__setattr__(self, name, _number(getattr(self, name), name))
+        strict_json.coerce_numbers(self, ("north_m", "east_m", "down_m"))
 
     def as_array(self) -> FloatArray:
         return np.array([self.north_m, self.east_m, self.down_m])
