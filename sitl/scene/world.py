@@ -44,14 +44,23 @@ class ObservationNoise:
     """How :meth:`Scene.observe` corrupts the truth. Defaults: the paper's noise."""
 
     position_std_m: float = 0.04
+    """One-sigma Gaussian noise on each NED axis of the position."""
     heading_std_rad: float = 0.01
+    """One-sigma Gaussian noise on the heading; the sum is wrapped to [-pi, pi)."""
     velocity_std_m_s: float = 0.05
+    """One-sigma Gaussian noise on each NED axis of the velocity, where one is sent."""
     body_point_std_m: float = 0.04
+    """One-sigma noise on each axis of every body point, drawn apart from the position's."""
     dropout_probability: float = 0.0
+    """Chance that a target's track is left out of one observation."""
     outlier_probability: float = 0.0
+    """Chance that one observation of a target jumps by outlier_magnitude_m."""
     outlier_magnitude_m: float = 3.0
+    """An outlier's horizontal jump, in a random direction, of position and body points."""
     include_velocity: bool = True
+    """Tracks carry velocity_ned_m_s (truth plus noise); off: positions only."""
     include_covariance: bool = True
+    """Tracks carry position_covariance_m2: diagonal, position_std_m squared (none if 0)."""
 
     def __post_init__(self) -> None:
         for name in (
