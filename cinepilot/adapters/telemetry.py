@@ -255,13 +255,20 @@ class LinkCounters:
     setpoints_sent: int = 0
     gimbal_commands_sent: int = 0
     camera_commands_sent: int = 0
-    commands_sent: int = 0  # COMMAND_LONG transmissions, retries included
+    """Two per zoom + focus request: one command each."""
+    commands_sent: int = 0
+    """COMMAND_LONG transmissions, retries included."""
     command_timeouts: int = 0
+    """Commands given up after every retry went without a COMMAND_ACK."""
     refused_non_finite: int = 0
+    """Outgoing requests refused before sending: a NaN or infinite value in them."""
     messages_received: int = 0
     acks_received: int = 0
+    """COMMAND_ACKs addressed to this client (others on a shared link are not counted)."""
     link_losses: int = 0
+    """Times the heartbeat timeout turned a live link into a lost one."""
     stream_requests: int = 0
+    """Message-rate requests sent, one per component asked."""
 
 
 @dataclass(frozen=True)
