@@ -11,6 +11,7 @@ from cinepilot.config.loader import parse_config
 from cinepilot.console.view import (
     CameraPose,
     TargetNow,
+    add_geometry_points,
     camera_pose_at,
     frame_view,
     map_view,
@@ -18,8 +19,10 @@ from cinepilot.console.view import (
     timeline_view,
 )
 from cinepilot.core.camera import CameraModel
+from cinepilot.core.geometry import FloatArray
 from cinepilot.core.optics import depth_of_field
 from cinepilot.messages.targets import PositionNed, TargetTrack
+from cinepilot.shots.targets import BodyPoint, TargetGeometry
 from sitl.system import sim_config_text
 
 CONFIG = parse_config(sim_config_text(14550, 17447))
@@ -89,6 +92,22 @@ def test_target_points_come_from_the_track_or_the_config_turned_by_its_heading()
     # Extrapolation stops after a second.
     far = target_points_ned(track, geometry, 100.0)
     assert far is not None and far[0].tolist() == [6.0, 0.0, 0.0]
+
+
+def test_geometry_points_fill_only_the_missing_ones_turned_by_the_heading() -> None:
+    geometry = TargetGeometry("box", 1.0, "object", (BodyPoint("a", (1.0, 0.0, -1.0)),
+                                                    BodyPoint("b", (0.0, 2.0, 0.0))))  # fmt: skip
+    measured = np.array([9.0, 9.0, 9.0])
+    points = {"a": measured}
+    origin = np.array([10.0, 20.0, 0.0])
+    add_geometry_points(points, geometry, origin, math.pi / 2)
+    assert points["a"] is measured  # what the track carried is kept
+    # Facing east: right (+y FRD) is south, so b sits 2 m south of the origin.
+    assert points["b"] == pytest.approx(np.array([8.0, 20.0, 0.0]))
+    unknown: dict[str, FloatArray] = {}
+    add_geometry_points(unknown, geometry, origin, None)  # no heading: facing north
+    assert unknown["a"] == pytest.approx(np.array([11.0, 20.0, -1.0]))
+    assert unknown["b"] == pytest.approx(np.array([10.0, 22.0, 0.0]))
 
 
 def test_map_and_timeline() -> None:
