@@ -21,9 +21,9 @@ import math
 import re
 import sys
 from collections import Counter, deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import pytest
@@ -54,18 +54,20 @@ from cinepilot.messages.shots import SHOT_SCHEMA, parse_shot_message
 from cinepilot.messages.targets import (
     MAX_TRACK_BODY_POINTS,
     MIN_QUATERNION_NORM,
-    SCHEMA_ID,
     PositionNed,
     TargetTrack,
     parse_track,
 )
 from cinepilot.shots.script import MAX_WEIGHT
 from tests.json_tree import get_at, json_paths
+from tests.track_messages import track_object
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
+
+_Parsed = TypeVar("_Parsed")
 
 #: The daemon's (and tracker's) present in these tests, seconds.
 NOW_S = 1000.0
@@ -90,39 +92,31 @@ def track_message(
     stamp_s: float = NOW_S, target_id: str = "man", north_m: float = 10.0
 ) -> dict[str, Any]:
     """A full, valid ``cinepilot/target/1`` message in the ned frame."""
-    return {
-        "schema": SCHEMA_ID,
-        "id": target_id,
-        "stamp_s": stamp_s,
-        "frame": "ned",
-        "position": [north_m, 5.0, 0.0],
-        "velocity_ned_m_s": [0.5, 0.0, 0.0],
-        "orientation_wxyz": [1.0, 0.0, 0.0, 0.0],
-        "position_covariance_m2": [[0.0016, 0.0, 0.0], [0.0, 0.0016, 0.0], [0.0, 0.0, 0.0025]],
-        "body_points": {"nose": [north_m + 0.1, 5.0, -1.65], "knees": [north_m, 5.0, -0.5]},
-    }
+    return track_object(
+        target_id,
+        stamp_s,
+        "ned",
+        [north_m, 5.0, 0.0],
+        velocity_ned_m_s=[0.5, 0.0, 0.0],
+        orientation_wxyz=[1.0, 0.0, 0.0, 0.0],
+        position_covariance_m2=[[0.0016, 0.0, 0.0], [0.0, 0.0016, 0.0], [0.0, 0.0, 0.0025]],
+        body_points={"nose": [north_m + 0.1, 5.0, -1.65], "knees": [north_m, 5.0, -0.5]},
+    )
 
 
 def wgs84_track_message(stamp_s: float = NOW_S) -> dict[str, Any]:
-    return {
-        "schema": SCHEMA_ID,
-        "id": "woman",
-        "stamp_s": stamp_s,
-        "frame": "wgs84",
-        "position": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 488.0},
-        "heading_rad": 0.5,
-        "body_points": {"nose": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 489.6}},
-    }
+    return track_object(
+        "woman",
+        stamp_s,
+        "wgs84",
+        {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 488.0},
+        heading_rad=0.5,
+        body_points={"nose": {"lat_deg": 47.3978, "lon_deg": 8.5457, "alt_m": 489.6}},
+    )
 
 
 def minimal_track_message(stamp_s: float = NOW_S) -> dict[str, Any]:
-    return {
-        "schema": SCHEMA_ID,
-        "id": "man",
-        "stamp_s": stamp_s,
-        "frame": "ned",
-        "position": [1, 2, 0],
-    }
+    return track_object("man", stamp_s, "ned", [1, 2, 0])
 
 
 def lens_state_message(stamp_s: float = NOW_S) -> dict[str, Any]:
@@ -136,12 +130,10 @@ def lens_state_message(stamp_s: float = NOW_S) -> dict[str, Any]:
 
 
 def lens_command_message(stamp_s: float = NOW_S) -> dict[str, Any]:
+    """The state's values as the targets (in the same key order), plus feed-forward rates."""
     return {
+        **lens_state_message(stamp_s),
         "schema": LENS_COMMAND_SCHEMA,
-        "stamp_s": stamp_s,
-        "focal_length_mm": 35.0,
-        "focus_distance_m": 5.0,
-        "f_number": 4.0,
         "focal_rate_mm_s": 2.0,
         "focus_rate_m_s": -0.5,
         "f_number_rate_1_s": 0.0,
@@ -418,14 +410,23 @@ def must_reject(obj: Any, null_ok: bool = False) -> bool:
     return False
 
 
-def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
+def parse_or_none(kind: str, parse: Callable[[], _Parsed]) -> _Parsed | None:
+    """``parse()``'s message, or None where it refused with a :class:`MessageError` (which
+    must carry a :class:`Reason`); the outcome goes to hypothesis' statistics by ``kind``."""
     try:
-        track = parse_track(payload, expected_id=expected_id)
+        message = parse()
     except MessageError as exc:
         assert isinstance(exc.reason, Reason)
-        event(f"track rejected: {exc.reason.value}")
+        event(f"{kind} rejected: {exc.reason.value}")
+        return None
+    event(f"{kind} accepted")
+    return message
+
+
+def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
+    track = parse_or_none("track", lambda: parse_track(payload, expected_id=expected_id))
+    if track is None:
         return False
-    event("track accepted")
     check_track(track)
     if expected_id is not None:
         assert track.target_id == expected_id
@@ -433,13 +434,10 @@ def parse_track_checked(payload: Any, expected_id: str | None = None) -> bool:
 
 
 def parse_lens_checked(payload: Any, command: bool = False) -> bool:
-    try:
-        message = parse_lens_command(payload) if command else parse_lens_state(payload)
-    except MessageError as exc:
-        assert isinstance(exc.reason, Reason)
-        event(f"lens rejected: {exc.reason.value}")
+    parse = parse_lens_command if command else parse_lens_state
+    message = parse_or_none("lens", lambda: parse(payload))
+    if message is None:
         return False
-    event("lens accepted")
     check_lens(message)
     return True
 

@@ -1,4 +1,5 @@
-"""Strict JSON decoding and the envelope check shared by every input schema.
+"""Strict JSON decoding and the envelope check shared by every input schema, and the
+encoders of what we publish.
 
 Stricter than ``json.loads``: bounded size, UTF-8 only, no NaN/Infinity literals, no
 duplicate keys, bounded nesting, and numbers that are real finite numbers (a JSON ``true``
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from cinepilot.messages.errors import MessageError, Reason
@@ -88,9 +89,32 @@ def number(value: Any, name: str) -> float:
     return result
 
 
+def coerce_numbers(message: object, names: Iterable[str]) -> None:
+    """Each named field of a frozen dataclass replaced, in place, by :func:`number` of it,
+    so a message built in code holds the same finite floats as one that was parsed."""
+    for name in names:
+        object.__setattr__(message, name, number(getattr(message, name), name))
+
+
 def encode(body: Mapping[str, Any]) -> bytes:
     """Compact UTF-8 JSON of a message's object; non-finite numbers are a bug, not data."""
     return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+
+
+def finite_or_null(value: Any) -> Any:
+    """A JSON tree with every non-finite float replaced by None and every key a str.
+
+    For what we publish ourselves (status, plan, verdicts, the console's view): a target
+    not yet seen or a failed solve's cost is NaN there, which JSON cannot carry, and
+    ``null`` is what a reader of a strict JSON decoder (a browser, :func:`decode`) takes.
+    """
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {str(k): finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_or_null(v) for v in value]
+    return value
 
 
 def _reject_constant(name: str) -> Any:
