@@ -27,7 +27,7 @@ from cinepilot.control.settings import LensLimits
 from cinepilot.core.geodesy import GeodesyError, GeodeticPosition
 from cinepilot.daemon.host import Host
 from cinepilot.estimation.tracker import TargetTracker
-from cinepilot.messages.errors import MessageError
+from cinepilot.messages.errors import MessageError, Reason
 from cinepilot.messages.lens import LensState, parse_lens_state
 from cinepilot.messages.shots import parse_shot_message, shot_verdict_body
 from cinepilot.messages.status import TargetHealth
@@ -126,17 +126,24 @@ class TargetInput:
         self._next_prune_s = -math.inf
         self._next_origin_check_s = -math.inf
         self._logged_s: dict[str, float] = {}
+        self._last_fused: dict[str | None, bytes] = {}
 
     def route(self) -> Route[str | None]:
         return Route("target", self._parse, self._keep, self._rejected)
 
     def _parse(self, payload: bytes, target_id: str | None, now_s: float) -> str | None:
+        # A byte-for-byte copy of the payload last fused for this key carries the same
+        # stamp, so it is a duplicate whatever else it says: refused before parsing, a
+        # flood of copies costs a comparison each and real tracks do not queue behind it.
+        if self._last_fused.get(target_id) == payload:
+            raise Rejected(Reason.DUPLICATE.value)
         # The tracker parses, localises and fuses in one call (its own reject counters
         # then count every drop): its outcome is this route's verdict.
         self.maintain(now_s)
         result = self.tracker.update_payload(payload, now_s, expected_id=target_id)
         if result.reason is not None:
             raise Rejected(result.reason.value)
+        self._last_fused[target_id] = bytes(payload)
         return target_id
 
     def _keep(self, target_id: str | None, now_s: float) -> None:
@@ -167,6 +174,8 @@ class TargetInput:
                 self.host.event("targets", f"autopilot origin not usable: {exc}")
             else:
                 moved = self.tracker.set_origin(geo)
+                if moved:
+                    self._last_fused.clear()
                 self.host.event(
                     "targets",
                     f"autopilot origin {geo.lat_deg:.7f}, "
@@ -178,6 +187,7 @@ class TargetInput:
             gone = self.tracker.prune(now_s)
             for tid in gone:
                 self._logged_s.pop(tid, None)
+                self._last_fused.pop(tid, None)
             if gone:
                 self.host.event("targets", f"forgot {', '.join(gone)}: unseen for more than "
                                 f"{self.tracker.settings.forget_after_s:g} s")  # fmt: skip
