@@ -24,7 +24,7 @@ from cinepilot.core.geometry import camera_rotation, rotation_to_rpy
 from cinepilot.daemon.autopilot import Autopilot
 from cinepilot.daemon.controller import TickController
 from cinepilot.daemon.host import DaemonOptions
-from cinepilot.daemon.inputs import InputRegistry, Rejected, Route
+from cinepilot.daemon.inputs import InputRegistry, Rejected, Route, TargetInput
 from cinepilot.daemon.script_run import ScriptRun
 from cinepilot.daemon.shared import Shared
 from cinepilot.daemon.vehicle_state import VehicleState
@@ -41,6 +41,7 @@ from cinepilot.messages.status import (
     TargetHealth,
     parse_status,
 )
+from tests.track_messages import track_object
 
 SIM_CONFIG = load_config(shipped_config_path("sim"))
 SIM_VEHICLE = SIM_CONFIG.vehicle
@@ -283,3 +284,31 @@ def test_run_passes_its_flags_as_the_options_of_the_same_names() -> None:
     assert set(RUN_OPTIONS) | {"config", "log_dir"} == set(vars(args))
     given = DaemonOptions(**{name: getattr(args, name) for name in RUN_OPTIONS})
     assert given.duration_s == 40.0 and given.autostart and not given.land_at_end
+
+
+def test_a_copy_of_the_last_fused_track_is_refused_before_the_tracker_parses_it() -> None:
+    host = FakeHost()
+    tracker = TargetTracker(SIM_CONFIG.to_tracker_settings())
+    target = TargetInput(cast(Any, host), tracker, Counter(), origin=lambda: None)
+    registry = InputRegistry(cast(Any, host))
+    registry.register("targets", target.route())
+    payload = json.dumps(track_object("man", host.clock_s, "ned", [1.0, 2.0, 0.0])).encode()
+    registry.handle("targets", "man", payload, host.clock_s)
+    assert target.counters["tracks_accepted"] == 1
+
+    parsed: list[bytes] = []
+    update = tracker.update_payload
+
+    def counting(p: bytes, now_s: float, *, expected_id: str | None = None) -> Any:
+        parsed.append(p)
+        return update(p, now_s, expected_id=expected_id)
+
+    tracker.update_payload = counting  # type: ignore[method-assign]
+    for _ in range(100):
+        registry.handle("targets", "man", payload, host.clock_s + 0.01)
+    assert parsed == []  # the flood of copies never reached the parser
+    assert registry.rejects["target:duplicate"] == 100
+    # A new track of the same target is parsed and fused as ever.
+    later = json.dumps(track_object("man", host.clock_s + 0.02, "ned", [1.0, 2.1, 0.0]))
+    registry.handle("targets", "man", later.encode(), host.clock_s + 0.02)
+    assert len(parsed) == 1 and target.counters["tracks_accepted"] == 2
